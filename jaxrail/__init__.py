@@ -10,6 +10,7 @@ from jaxrail._config import configure as _configure
 _configure()
 
 from jaxrail import contact  # noqa: E402
+from jaxrail import vehicle, vehicles  # noqa: E402
 
-__all__ = ["contact"]
+__all__ = ["contact", "vehicle", "vehicles"]
 __version__ = "0.1.0"
