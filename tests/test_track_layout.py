@@ -137,7 +137,7 @@ def test_linear_speed_seed001():
                                atol=1e-12)
     from scipy.integrate import quad
     tf = float(p.time_to_floor())
-    speed = jax.jit(p.speed)
+    speed = jax.jit(lambda x: p.speed(x))
     ref = quad(lambda x: float(speed(x)), 0.0, 40.0, points=[tf - 0.09, tf, tf + 0.09], limit=200)[0]
     np.testing.assert_allclose(float(p.distance(40.0)), ref, rtol=1e-12)
     # gradient w.r.t. v0 before the floor: d s / d v0 = t
