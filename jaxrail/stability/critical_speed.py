@@ -1,0 +1,315 @@
+"""Linear critical speed: the lowest speed where the least-damped (hunting) mode reaches
+a damping ratio ζ = threshold — fast (sweep + Newton on the bordered Hopf system) and
+differentiable (implicit-function theorem).
+
+Algorithm (per design, jit/vmap-safe, no Python control flow on traced values):
+
+1. Coarse sweep: eigenvalues of A(v) at ``n_sweep`` speeds spanning the bracket; the
+   margin m(v) = min over oscillatory modes of (ζ − threshold).  The first grid interval
+   [v_L, v_R] with m(v_L) ≥ 0 > m(v_R) brackets the crossing.  m(v_lo) < 0 and "no
+   crossing" are statuses, not NaN.
+2. Newton on the bordered system, unknowns (φ ∈ ℂᵐ, ω, v)::
+
+       (A(v) − ω(i − κ) I) φ = 0,     cᴴ φ = 1,        κ = ζ_t/√(1 − ζ_t²)
+
+   (the eigenvalue λ = ω(−κ + i) has damping ratio ζ_t), started from the least-damped
+   eigenpair at v_R (inverse iteration), with dA/dv from forward-mode autodiff.
+3. Accept when the step has converged, v ∈ [v_L, v_R] and the tracked mode is the
+   least damped at v (m(v) ≈ 0); otherwise a guarded Illinois regula falsi on m(v) in
+   [v_L, v_R] (only the designs that need it iterate).
+4. Gradient: with right/left eigenvectors φ, w at the crossing and
+   h(v, θ) = Re λ + ζ_t |λ|, dv/dθ = −(∂h/∂θ)/(∂h/∂v), where ∂λ = wᴴ ∂A φ / wᴴφ.
+   This is attached as an implicit (custom) derivative: the solver runs on
+   stop-gradient parameters and the returned speed carries the IFT tangent, so
+   ``jax.grad``/``jax.jvp`` of the critical speed cost about one Jacobian-vector
+   product of A — never differentiation through the iterations.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import numpy as np
+from jaxtyping import Array, Complex, Float, Int
+
+from jaxrail.stability._common import check_model, coordinate_inertia, state_indices
+from jaxrail.stability.linearize import linearize
+from jaxrail.stability.modes import (KINDS, _energy, _meta, _OSC_TOL, classify, damping_ratio, eig,
+                                     kind_codes)
+
+__all__ = ["CriticalSpeed", "critical_speed", "hopf_margin", "STATUS", "CS_NEWTON", "CS_FALLBACK",
+           "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED", "CS_NONFINITE"]
+
+CS_NEWTON, CS_FALLBACK, CS_NO_CROSSING, CS_UNSTABLE_AT_LOWER, CS_NOT_CONVERGED, CS_NONFINITE = range(6)
+#: Human-readable status messages, indexed by ``CriticalSpeed.status``.
+STATUS = ("converged (Newton on the Hopf system)",
+          "converged (regula-falsi fallback)",
+          "no crossing in bracket: damped above the threshold at every sweep speed (speed = upper bracket)",
+          "below the threshold already at the lower bracket (speed = lower bracket)",
+          "not converged (speed = best estimate)",
+          "non-finite state matrix in the sweep")
+_NO_MODE = 10.0   # margin reported when no oscillatory mode qualifies
+
+
+class CriticalSpeed(eqx.Module):
+    """Result of `critical_speed` (fields may carry leading batch axes).
+
+    Attributes:
+        speed: critical speed [m/s] (a bound for statuses 2 and 3, see `STATUS`).
+            Differentiable w.r.t. every array leaf of the model (zero tangent unless
+            converged).
+        frequency: damped frequency of the critical mode [Hz].
+        eigenvalue: λ of the critical mode at ``speed`` [1/s].
+        mode: its right eigenvector over the chosen states (unit norm).
+        kind_code: index into `KINDS` of the critical mode.
+        status: see `STATUS` (0 and 1 are converged).
+        iterations: Newton iterations (+ fallback iterations).
+        bracket: the sweep interval [v_L, v_R] [m/s] holding the crossing.
+        threshold: the damping-ratio threshold ζ_t.
+    """
+
+    speed: Float[Array, ""]
+    frequency: Float[Array, ""]
+    eigenvalue: Complex[Array, ""]
+    mode: Complex[Array, " m"]
+    kind_code: Int[Array, ""]
+    status: Int[Array, ""]
+    iterations: Int[Array, ""]
+    bracket: Float[Array, " 2"]
+    threshold: Float[Array, ""]
+
+    @property
+    def converged(self):
+        return (self.status == CS_NEWTON) | (self.status == CS_FALLBACK)
+
+    @property
+    def kind(self) -> np.ndarray:
+        return np.asarray(KINDS, dtype=object)[np.asarray(self.kind_code)]
+
+    @property
+    def message(self) -> np.ndarray:
+        return np.asarray(STATUS, dtype=object)[np.asarray(self.status)]
+
+    @property
+    def speed_kmh(self):
+        return self.speed * 3.6
+
+
+def _stop(tree):
+    return jax.tree_util.tree_map(lambda x: jax.lax.stop_gradient(x) if eqx.is_array(x) else x, tree)
+
+
+def hopf_margin(lam, *, threshold, kinds_ok=None, min_frequency=0.0):
+    """(m, λ*): m = min over qualifying oscillatory modes of ζ − threshold, λ* its eigenvalue.
+
+    ``kinds_ok`` (bool per eigenvalue) restricts the modes; m = 10 when none qualifies."""
+    osc = (jnp.imag(lam) > _OSC_TOL * jnp.abs(lam)) & (jnp.abs(jnp.imag(lam)) >= 2 * jnp.pi * min_frequency)
+    if kinds_ok is not None:
+        osc = osc & kinds_ok
+    z = jnp.where(osc, damping_ratio(lam) - threshold, _NO_MODE)
+    j = jnp.argmin(z)
+    return z[j], lam[j]
+
+
+def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sweep: int = 12,
+                   states=None, x_eq=None, kinds=None, min_frequency: float = 0.0, newton_steps: int = 16,
+                   fallback_steps: int = 60, tol: float | None = None) -> CriticalSpeed:
+    """Lowest speed in ``bracket`` where the least-damped mode reaches ζ = ``threshold``.
+
+    Args:
+        model: any jaxrail model (``rhs``, ``inputs``, ``layout``).
+        threshold: damping-ratio threshold ζ_t (0: the Hopf point; seed 001 uses 0.05).
+        bracket: (v_lo, v_hi) [m/s], 0 < v_lo < v_hi.
+        n_sweep: speeds of the coarse sweep (≥ 2); a crossing-and-recovery inside one
+            sweep interval can be missed.
+        states: as `linearize` (``"lateral"`` for the lateral sub-system; compute with
+            `lateral_indices` outside vmap for exactness).
+        x_eq: as `linearize` (default: the model's trivial equilibrium).
+        kinds: restrict to mode labels (e.g. `HUNTING_KINDS`); costs eigenvectors in the
+            sweep.  Default: every oscillatory mode.
+        min_frequency: ignore modes below this damped frequency [Hz].
+        newton_steps, fallback_steps: iteration limits.
+        tol: relative speed tolerance (default 1e-11 in float64, 1e-5 in float32).
+
+    Returns:
+        `CriticalSpeed` (jit/vmap-safe; a per-design status, never NaN).
+    """
+    check_model(model)
+    if not 0.0 <= float(threshold) < 1.0:
+        raise ValueError(f"threshold must be in [0, 1), got {threshold}")
+    v_lo, v_hi = (float(b) for b in bracket)
+    if not (np.isfinite(v_lo) and np.isfinite(v_hi) and 0 < v_lo < v_hi):
+        raise ValueError(f"bracket must satisfy 0 < v_lo < v_hi (m/s), got {bracket}")
+    if int(n_sweep) < 2:
+        raise ValueError(f"n_sweep must be >= 2, got {n_sweep}")
+    idx = state_indices(model, states)
+    dtype = jnp.result_type(float)
+    cdtype = jnp.result_type(dtype, jnp.complex64)
+    if tol is None:
+        tol = 1e-11 if dtype == jnp.float64 else 1e-5
+    zt = float(threshold)
+    kappa = zt / np.sqrt(1.0 - zt * zt)
+    rot = jnp.asarray(-kappa + 1j, cdtype)             # λ = ω·rot on the threshold ray
+    meta = _meta(model, idx)
+    codes = None if kinds is None else jnp.asarray(kind_codes(kinds))
+    msg = _stop(model)
+    inertia = jax.lax.stop_gradient(coordinate_inertia(model))
+
+    def A_of(v, mdl=msg):
+        return linearize(mdl, v, x_eq, states=idx)
+
+    def A_dA(v):
+        return jax.jvp(A_of, (v,), (jnp.ones_like(v),))
+
+    def margin(A):
+        if codes is None:
+            lam = jnp.linalg.eigvals(A)
+            return hopf_margin(lam, threshold=zt, min_frequency=min_frequency)
+        lam, V = jnp.linalg.eig(A)
+        V = V / jnp.linalg.norm(V, axis=0, keepdims=True)
+        e, amp = _energy(lam, V, meta, inertia)
+        ok = jnp.isin(classify(lam, e, amp, meta), codes)
+        return hopf_margin(lam, threshold=zt, kinds_ok=ok, min_frequency=min_frequency)
+
+    # ---- 1. sweep
+    vs = jnp.linspace(v_lo, v_hi, int(n_sweep), dtype=dtype)
+    As = jax.vmap(A_of)(vs)
+    finite = jnp.all(jnp.isfinite(As))
+    As = jnp.where(finite, As, 0.0)
+    ms, lams = jax.vmap(margin)(As)
+    unstable = ms < 0
+    first = jnp.argmax(unstable)
+    any_unstable = jnp.any(unstable)
+    k = jnp.maximum(first, 1)
+    vL, vR = vs[k - 1], vs[k]
+    mL, mR, lamR = ms[k - 1], ms[k], lams[k]
+    m_dim = As.shape[-1]
+    eye = jnp.eye(m_dim, dtype=cdtype)
+
+    # ---- 2. start: inverse iteration for the eigenvector at v_R
+    def inverse_vectors(A, lam):
+        shift = lam + 1e-9 * (1 + jnp.abs(lam)) * (1 + 1j)
+        lu = jsl.lu_factor(A.astype(cdtype) - shift * eye)
+        b = jnp.ones(m_dim, cdtype) / np.sqrt(m_dim)
+        phi = b
+        for _ in range(2):
+            phi = jsl.lu_solve(lu, phi)
+            phi = phi / jnp.linalg.norm(phi)
+        w = b
+        for _ in range(2):
+            w = jsl.lu_solve(lu, w, trans=2)
+            w = w / jnp.linalg.norm(w)
+        ok = jnp.all(jnp.isfinite(phi)) & jnp.all(jnp.isfinite(w))
+        return jnp.where(ok, phi, b), jnp.where(ok, w, b)
+
+    phi0, _ = inverse_vectors(As[k], lamR)
+    c = phi0  # cᴴ φ0 = 1 (unit norm)
+
+    def F_and_J(phi, om, v):
+        A, dA = A_dA(v)
+        M = A.astype(cdtype) - om * rot * eye
+        r1 = M @ phi
+        r2 = jnp.vdot(c, phi) - 1.0
+        col_om = -rot * phi
+        col_v = dA.astype(cdtype) @ phi
+        Mr, Mi = jnp.real(M), jnp.imag(M)
+        top = jnp.concatenate([jnp.concatenate([Mr, -Mi], 1), jnp.concatenate([Mi, Mr], 1)], 0)
+        cr, ci = jnp.real(c), jnp.imag(c)
+        row_re = jnp.concatenate([cr, ci, jnp.zeros(2, dtype)])
+        row_im = jnp.concatenate([-ci, cr, jnp.zeros(2, dtype)])
+        cols = jnp.stack([jnp.concatenate([jnp.real(col_om), jnp.imag(col_om)]),
+                          jnp.concatenate([jnp.real(col_v), jnp.imag(col_v)])], 1)
+        J = jnp.concatenate([jnp.concatenate([top, cols], 1), row_re[None], row_im[None]], 0)
+        F = jnp.concatenate([jnp.real(r1), jnp.imag(r1), jnp.real(r2)[None], jnp.imag(r2)[None]])
+        return F, J
+
+    def newton_body(carry):
+        phi, om, v, it, done, ok = carry
+        F, J = F_and_J(phi, om, v)
+        dz = jnp.linalg.solve(J, -F)
+        good = jnp.all(jnp.isfinite(dz))
+        dz = jnp.where(good, dz, 0.0)
+        dphi = dz[:m_dim] + 1j * dz[m_dim:2 * m_dim]
+        # damp steps that leave a generous neighbourhood of the bracket
+        dv = jnp.clip(dz[-1], -(vR - vL), (vR - vL))
+        phi_n, om_n, v_n = phi + dphi, om + dz[-2], jnp.clip(v + dv, 0.5 * vL, 2.0 * vR)
+        conv = good & (jnp.abs(dz[-1]) <= tol * jnp.abs(v_n)) & (jnp.abs(dz[-2]) <= 1e3 * tol * jnp.abs(om_n) + 1e-300)
+        return phi_n, om_n, v_n, it + 1, conv | ~good, good
+
+    def newton_cond(carry):
+        return (carry[3] < newton_steps) & ~carry[4]
+
+    om0 = jnp.abs(jnp.imag(lamR))
+    init = (phi0.astype(cdtype), om0, vR, jnp.zeros((), jnp.int32), ~any_unstable | (first == 0), jnp.array(True))
+    phi_N, om_N, v_N, it_N, done_N, good_N = jax.lax.while_loop(newton_cond, newton_body, init)
+
+    # ---- 3. acceptance test
+    m_at, lam_at = margin(A_of(v_N))
+    slack = 1e-9 * vR
+    newton_ok = (done_N & good_N & (it_N < newton_steps + 1) & (v_N >= vL - slack) & (v_N <= vR + slack)
+                 & (jnp.abs(m_at) <= 1e-6) & (om_N > 0))
+    need_fb = any_unstable & (first > 0) & finite & ~newton_ok
+
+    # Illinois regula falsi on the margin in [vL, vR]
+    def fb_body(carry):
+        a, b, fa, fb, side, it, done = carry
+        x = (a * fb - b * fa) / jnp.where(fb != fa, fb - fa, 1.0)
+        x = jnp.where((x > a) & (x < b), x, 0.5 * (a + b))
+        fx, _ = margin(A_of(x))
+        left = jnp.sign(fx) == jnp.sign(fa)
+        a_n, fa_n = jnp.where(left, x, a), jnp.where(left, fx, jnp.where(side == 1, 0.5 * fa, fa))
+        b_n, fb_n = jnp.where(left, b, x), jnp.where(left, jnp.where(side == -1, 0.5 * fb, fb), fx)
+        side_n = jnp.where(left, -1, 1).astype(jnp.int32)
+        conv = (b_n - a_n <= 4 * tol * b_n) | (fx == 0)
+        return a_n, b_n, fa_n, fb_n, side_n, it + 1, conv
+
+    def fb_cond(carry):
+        return (carry[5] < fallback_steps) & ~carry[6]
+
+    fb_init = (vL, vR, mL, mR, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), ~need_fb)
+    a_F, b_F, fa_F, fb_F, _, it_F, done_F = jax.lax.while_loop(fb_cond, fb_body, fb_init)
+    v_F = jnp.where(jnp.abs(fa_F) < jnp.abs(fb_F), a_F, b_F)
+
+    v_star = jnp.where(newton_ok, v_N, v_F)
+    status = jnp.where(newton_ok, CS_NEWTON, jnp.where(done_F, CS_FALLBACK, CS_NOT_CONVERGED))
+    status = jnp.where(any_unstable & (first == 0), CS_UNSTABLE_AT_LOWER, status)
+    status = jnp.where(~any_unstable, CS_NO_CROSSING, status)
+    status = jnp.where(~finite, CS_NONFINITE, status).astype(jnp.int32)
+    v_star = jnp.where(status == CS_UNSTABLE_AT_LOWER, v_lo, jnp.where(status == CS_NO_CROSSING, v_hi, v_star))
+    v_star = jnp.where(jnp.isfinite(v_star), v_star, v_lo)
+
+    # ---- 4. eigenpair, left vector and speed derivative at v*
+    A_s, dA_s = A_dA(v_star)
+    A_s = jnp.where(jnp.all(jnp.isfinite(A_s)), A_s, 0.0)
+    _, lam_s = margin(A_s)
+    lam_s = jnp.where(newton_ok, om_N * rot, lam_s)
+    phi, w = inverse_vectors(A_s, lam_s)
+    wphi = jnp.vdot(w, phi)
+    wphi = jnp.where(jnp.abs(wphi) > 0, wphi, 1.0)
+    dlam_dv = jnp.vdot(w, dA_s.astype(cdtype) @ phi) / wphi
+    absl = jnp.where(jnp.abs(lam_s) > 0, jnp.abs(lam_s), 1.0)
+    h_v = jnp.real(dlam_dv) + zt * jnp.real(jnp.conj(lam_s) * dlam_dv) / absl
+    converged = (status == CS_NEWTON) | (status == CS_FALLBACK)
+    use = converged & jnp.isfinite(h_v) & (jnp.abs(h_v) > 0)
+    h_v = jnp.where(use, h_v, 1.0)
+
+    # implicit derivative w.r.t. the model leaves: v = v* − (h(θ) − h(θ*))/h_v
+    phi_c, w_c, v_c = jax.lax.stop_gradient((phi, w, v_star))
+
+    def h_of(mdl):
+        A = linearize(mdl, v_c, x_eq, states=idx).astype(cdtype)
+        lam = jnp.vdot(w_c, A @ phi_c) / jax.lax.stop_gradient(wphi)
+        return jnp.real(lam) + zt * jnp.abs(lam)
+
+    h = h_of(model)
+    speed = v_c - jnp.where(use, (h - jax.lax.stop_gradient(h)) / jax.lax.stop_gradient(h_v), 0.0)
+
+    # mode label of the critical mode
+    Vc = phi[:, None]
+    e, amp = _energy(lam_s[None], Vc, meta, inertia)
+    kcode = classify(lam_s[None], e, amp, meta)[0]
+    return CriticalSpeed(speed=speed, frequency=jnp.abs(jnp.imag(lam_s)) / (2 * jnp.pi), eigenvalue=lam_s,
+                         mode=phi, kind_code=kcode, status=status, iterations=(it_N + it_F).astype(jnp.int32),
+                         bracket=jnp.stack([vL, vR]), threshold=jnp.asarray(zt, dtype))
