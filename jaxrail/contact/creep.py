@@ -387,33 +387,37 @@ class Polach(CreepLaw):
         syc0 = jnp.sqrt(eta * eta + eps * eps)
         syc = smooth_max(syc1, syc0, eps)
         sc = jnp.sqrt(xi * xi + syc * syc)
-        s = jnp.sqrt(xi * xi + eta * eta + eps * eps)
         w = jnp.sqrt((c11 * xi) ** 2 + (c22 * eta) ** 2 + (c11 * eps) ** 2)  # |Kalker-weighted creepage|
-        cjj = w / s
         if speed is not None:
             mu = self.friction(speed * sc, mu)
         mun = mu * N
-        e = jnp.pi * G * a * b * cjj * sc / (4.0 * mun)
-        kAe, kSe = self.kA * e, self.kS * e
-        F = (2.0 * mun / jnp.pi) * (kAe / (1.0 + kAe * kAe) + jnp.arctan(kSe))
-        ks = 1.0 + 6.3 * (1.0 - jnp.exp(-a / b))
         ab = a * b
-        epsi = 8.0 * b * jnp.sqrt(ab) * G * c23 * syc / (3.0 * ks * mun)
+        gab = G * ab
+        # e = pi G a b C_jj s_c/(4 N mu), C_jj = w/|s|
+        e = (0.25 * jnp.pi) * gab * w * sc * jax.lax.rsqrt(xi * xi + eta * eta + eps * eps) / mun
+        kAe = self.kA * e
+        # F = (2 N mu/pi) e R with R = kA/(1 + (kA e)^2) + arctan(kS e)/e  (e > 0: no 0/0);
+        # R/2 = F/F_lin, the reduction of the resultant below Kalker's linear value
+        half_r = 0.5 * (self.kA / (1.0 + kAe * kAe) + jnp.arctan(self.kS * e) / e)
+        ks = 1.0 + 6.3 * (1.0 - jnp.exp(-a / b))
+        sab = jnp.sqrt(ab)
+        epsi = 8.0 * b * sab * G * c23 * syc / (3.0 * ks * mun)
         e2 = epsi * epsi
-        delta = (e2 - 1.0) / (e2 + 1.0)
+        inv = 1.0 / (1.0 + e2)
+        delta = (e2 - 1.0) * inv
         # (1 - delta^2)^{3/2} = 8 e^3/(1 + e^2)^3 exactly (e >= 0): no sqrt at 0
-        root = 8.0 * epsi * e2 / (1.0 + e2) ** 3
+        root = 8.0 * epsi * e2 * (inv * inv * inv)
         fys = (9.0 / 16.0) * a * mun * ks * (epsi * (-delta**3 / 3.0 + delta**2 / 2.0 - 1.0 / 6.0) + root / 3.0)
         if self.direction == "kalker":
-            # direction of (C11 xi, C22 eta): exactly Kalker linear for small creepage
-            dx_, dy_ = c11 * xi * s / (w * sc), c22 * eta * s / (w * sc)
-        else:  # Polach's original: direction of the creepage (xi, eta)
-            dx_, dy_ = xi / sc, eta / sc
-        Fx = -F * dx_
-        Fy = -F * dy_ - fys * phi / sc
-        reduction = 0.5 * (self.kA / (1.0 + kAe * kAe) + jnp.arctan(kSe) / e)  # F / F_lin
-        f23, f33 = G * ab * jnp.sqrt(ab) * c23, G * ab * ab * c33
-        Mz = reduction * (f23 * eta - f33 * phi)
+            # F along (C11 xi, C22 eta): Fx = -F C11 xi |s|/(W s_c) = -(R/2) G a b C11 xi,
+            # exactly Kalker linear for small creepage
+            Fx = -half_r * gab * c11 * xi
+            Fy = -half_r * gab * c22 * eta - fys * phi / sc
+        else:  # Polach's original: F along the creepage (xi, eta), F/s_c = (R/2) G a b w/|s|
+            f_over_sc = half_r * gab * w * jax.lax.rsqrt(xi * xi + eta * eta + eps * eps)
+            Fx = -f_over_sc * xi
+            Fy = -f_over_sc * eta - fys * phi / sc
+        Mz = half_r * (gab * sab * c23 * eta - gab * ab * c33 * phi)
         return Fx, Fy, Mz
 
 

@@ -50,9 +50,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-__all__ = ["KALKER_TABLE", "kalker_coefficients", "creep_coefficients", "NU_SCHEMES"]
+__all__ = ["KALKER_TABLE", "kalker_coefficients", "creep_coefficients", "NU_SCHEMES", "KALKER_METHODS"]
 
 NU_SCHEMES = ("contact", "linear")
+KALKER_METHODS = ("fast", "exact")
 
 # rows: a/b = 0.1..1.0, then b/a = 0.9..0.1 ; columns: C11(0, .25, .5), C22(...), C23(...), C33(...)
 _TABLE_ROWS = (
@@ -178,7 +179,7 @@ def _is_concrete(*xs) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in xs)
 
 
-def kalker_coefficients(a_over_b: ArrayLike, nu: ArrayLike, *, scheme: str = "contact"):
+def kalker_coefficients(a_over_b: ArrayLike, nu: ArrayLike, *, scheme: str = "contact", method: str = "fast"):
     """Kalker's linear creep coefficients (C11, C22, C23, C33) at ellipse ratio a/b and nu.
 
     Smooth (C2 inside the table, C1 at its edges), ``jit``/``vmap``/``grad``-safe.
@@ -189,6 +190,10 @@ def kalker_coefficients(a_over_b: ArrayLike, nu: ArrayLike, *, scheme: str = "co
         nu: Poisson's ratio in [0, 0.5].
         scheme: nu interpolation, ``"contact"`` (parabola in 1/C, default) or
             ``"linear"`` (see the module docstring); static.
+        method: ``"fast"`` (default: quintic Hermite table in u, see the module
+            docstring; <= 3e-11 relative from ``"exact"``, identical at the
+            table rows) or ``"exact"`` (the defining spline, evaluated
+            directly; ~10x slower); static.
 
     Returns:
         Tuple (C11, C22, C23, C33), each broadcast to the shape of the inputs.
@@ -199,6 +204,8 @@ def kalker_coefficients(a_over_b: ArrayLike, nu: ArrayLike, *, scheme: str = "co
     """
     if scheme not in NU_SCHEMES:
         raise ValueError(f"kalker_coefficients: scheme must be one of {NU_SCHEMES}, got {scheme!r}")
+    if method not in KALKER_METHODS:
+        raise ValueError(f"kalker_coefficients: method must be one of {KALKER_METHODS}, got {method!r}")
     dtype = jnp.result_type(float, a_over_b, nu)  # Python scalars weakly typed
     g = jnp.asarray(a_over_b, dtype)
     nu = jnp.asarray(nu, dtype)
@@ -208,11 +215,43 @@ def kalker_coefficients(a_over_b: ArrayLike, nu: ArrayLike, *, scheme: str = "co
             raise ValueError("kalker_coefficients: a_over_b must be finite and > 0")
         if not np.all(np.isfinite(nv)) or np.any(nv < 0) or np.any(nv > 0.5):
             raise ValueError("kalker_coefficients: nu must be in [0, 0.5]")
-    return _kalker_core(g, nu, scheme=scheme)
+    if method == "exact":
+        return _kalker_core(g, nu, scheme=scheme)
+    # a concrete scalar nu (the usual case: a material constant) selects the table
+    # pre-combined in nu (4 instead of 12 column polynomials per contact)
+    nu_value = float(np.asarray(nu)) if _is_concrete(nu) and np.size(nu) == 1 else None
+    return _kalker_fast(g, nu, scheme=scheme, nu_value=nu_value)
+
+
+def _edge_match(nu, scheme, dtype):
+    """Matching of the asymptotes to the table edges: functions of nu only.
+
+    Returns, per side (lo: a/b < 0.1, hi: a/b > 10), the mismatch r_e of ln C
+    between table and asymptote at the edge and the coefficient
+    r_e' + r_e/lambda of the continuation r(d) = (r_e + (r_e' + r_e/lambda) d)
+    exp(-d/lambda), each of shape nu.shape + (4,)."""
+
+    def edge(k, slopes):
+        lc = jnp.broadcast_to(jnp.asarray(_LOGC[k].reshape(4, 3), dtype), nu.shape + (4, 3))
+        dl = jnp.broadcast_to(jnp.asarray(slopes.reshape(4, 3), dtype), nu.shape + (4, 3))
+        return _combine_nu(lc, dl, nu[..., None], scheme)
+
+    lo_val, lo_slope = edge(0, _SLOPE_LO)
+    hi_val, hi_slope = edge(-1, _SLOPE_HI)
+    a_lo_e, da_lo_e = jax.jvp(lambda tt: _asym_small(jnp.exp(tt), nu),
+                              (jnp.full(nu.shape, _T_MIN, dtype),), (jnp.ones(nu.shape, dtype),))
+    a_hi_e, da_hi_e = jax.jvp(lambda tt: _asym_large(jnp.exp(-tt), nu),
+                              (jnp.full(nu.shape, _T_MAX, dtype),), (jnp.ones(nu.shape, dtype),))
+    r_lo_e = lo_val - a_lo_e
+    dr_lo_e = -(lo_slope - da_lo_e)  # d/dd = -d/dt
+    r_hi_e = hi_val - a_hi_e
+    dr_hi_e = hi_slope - da_hi_e
+    return (r_lo_e, dr_lo_e + r_lo_e / _LAMBDA), (r_hi_e, dr_hi_e + r_hi_e / _LAMBDA)
 
 
 @functools.partial(jax.jit, static_argnames="scheme")
 def _kalker_core(g, nu, *, scheme):
+    """The exact evaluation (``method="exact"``): spline of ln C in ln(a/b), nu combination."""
     dtype = g.dtype
     # nu is NOT broadcast to g: nu-only terms (table edges, asymptote matching) stay
     # scalar when nu is (the usual case), also under vmap over contacts
@@ -226,40 +265,19 @@ def _kalker_core(g, nu, *, scheme):
     logc = _spline_logc(tin).reshape(t.shape + (4, 3))
     log_in, _ = _combine_nu(logc, None, nu[..., None], scheme)  # (..., 4)
 
-    # table edges (values, slopes) combined in nu: functions of nu only
-    def edge(k, slopes):
-        lc = jnp.broadcast_to(jnp.asarray(_LOGC[k].reshape(4, 3), dtype), nu.shape + (4, 3))
-        dl = jnp.broadcast_to(jnp.asarray(slopes.reshape(4, 3), dtype), nu.shape + (4, 3))
-        return _combine_nu(lc, dl, nu[..., None], scheme)
-
-    lo_val, lo_slope = edge(0, _SLOPE_LO)
-    hi_val, hi_slope = edge(-1, _SLOPE_HI)
+    (r_lo_e, c_lo), (r_hi_e, c_hi) = _edge_match(nu, scheme, dtype)
 
     # asymptotes, evaluated only beyond the edges (arguments clipped there)
     t_lo = jnp.where(t < _T_MIN, t, _T_MIN)
     t_hi = jnp.where(t > _T_MAX, t, _T_MAX)
-
-    def asym_lo(tt):
-        return _asym_small(jnp.exp(tt), nu)
-
-    def asym_hi(tt):
-        return _asym_large(jnp.exp(-tt), nu)
-
-    a_lo = asym_lo(t_lo)
-    a_lo_e, da_lo_e = jax.jvp(asym_lo, (jnp.full(nu.shape, _T_MIN, dtype),), (jnp.ones(nu.shape, dtype),))
-    a_hi = asym_hi(t_hi)
-    a_hi_e, da_hi_e = jax.jvp(asym_hi, (jnp.full(nu.shape, _T_MAX, dtype),), (jnp.ones(nu.shape, dtype),))
+    a_lo = _asym_small(jnp.exp(t_lo), nu)
+    a_hi = _asym_large(jnp.exp(-t_hi), nu)
 
     # r(d) = (r_e + (r_e' + r_e/lambda) d) exp(-d/lambda), d >= 0 outward
     d_lo = (_T_MIN - t_lo)[..., None]
-    r_lo_e = lo_val - a_lo_e
-    dr_lo_e = -(lo_slope - da_lo_e)  # d/dd = -d/dt
-    log_lo = a_lo + (r_lo_e + (dr_lo_e + r_lo_e / _LAMBDA) * d_lo) * jnp.exp(-d_lo / _LAMBDA)
-
+    log_lo = a_lo + (r_lo_e + c_lo * d_lo) * jnp.exp(-d_lo / _LAMBDA)
     d_hi = (t_hi - _T_MAX)[..., None]
-    r_hi_e = hi_val - a_hi_e
-    dr_hi_e = hi_slope - da_hi_e
-    log_hi = a_hi + (r_hi_e + (dr_hi_e + r_hi_e / _LAMBDA) * d_hi) * jnp.exp(-d_hi / _LAMBDA)
+    log_hi = a_hi + (r_hi_e + c_hi * d_hi) * jnp.exp(-d_hi / _LAMBDA)
 
     tt = t[..., None]
     out = jnp.where(tt < _T_MIN, log_lo, jnp.where(tt > _T_MAX, log_hi, log_in))
@@ -267,7 +285,166 @@ def _kalker_core(g, nu, *, scheme):
     return c[..., 0], c[..., 1], c[..., 2], c[..., 3]
 
 
-def creep_coefficients(a: ArrayLike, b: ArrayLike, G: ArrayLike, nu: ArrayLike, *, scheme: str = "contact"):
+# ----------------------------------------------------------------------------- fast path
+# Inside the table the fast path evaluates a piecewise quintic Hermite interpolant on a
+# uniform grid in the table's own variable
+#     u = a/b            (a <= b),      u = 2 - b/a       (a > b),
+# in which the 19 table rows sit at u = 0.1, 0.2, ..., 1.9 (step 0.1; u is C1 in a/b at
+# u = 1, du/dg = 1 on both sides).  _FAST_R cells per table interval, so every table row is
+# a grid node; per cell and per column the quintic matches value, first and second
+# derivative of the exact per-column function at both ends (C2, exact at the rows).  The
+# tabulated column functions are the ones the nu schemes combine *linearly*: 1/C_j for
+# "contact" (parabola in 1/C), C_j for "linear"; so the nu combination of a cell's
+# polynomials is again a polynomial.  Measured error vs the exact path: docs/creep.md.
+_FAST_R = 32
+_FAST_CELLS = 18 * _FAST_R
+_FAST_DEG = 5
+
+
+def _exact_columns(j: np.ndarray, side_low: np.ndarray, sigma: float):
+    """exp(sigma ln C_j) and its first two u-derivatives at grid nodes j (NumPy, float64).
+
+    ``side_low`` selects the a <= b formulas (u = g) or the a > b ones (u = 2 - 1/g); at
+    the node u = 1 both are valid and give the one-sided derivatives of the two cells."""
+    R = _FAST_R
+    g = np.where(side_low, (R + j) / (10.0 * R), 10.0 * R / np.maximum(19.0 * R - j, 1e-300))
+    t = np.log(g)
+    at_row = (j % R) == 0
+    row = np.clip(j // R, 0, 18)
+    t = np.where(at_row, _KNOTS[row], t)  # rows exactly at the spline knots
+    iv = np.clip(np.searchsorted(_KNOTS, t, side="right") - 1, 0, 17)
+    iv = np.where(at_row & (row == 18), 17, iv)
+    x0, x1 = _KNOTS[iv], _KNOTS[iv + 1]
+    h = (x1 - x0)[:, None]
+    tt = ((t - x0) / (x1 - x0))[:, None]
+    uu = 1.0 - tt
+    y0, y1, m0, m1 = _LOGC[iv], _LOGC[iv + 1], _M2[iv], _M2[iv + 1]
+    s = uu * y0 + tt * y1 + h * h / 6.0 * ((uu**3 - uu) * m0 + (tt**3 - tt) * m1)
+    s1 = (y1 - y0) / h + h / 6.0 * (-(3.0 * uu * uu - 1.0) * m0 + (3.0 * tt * tt - 1.0) * m1)
+    s2 = uu * m0 + tt * m1
+    # t(u) = ln u (low side), -ln(2 - u) (high side)
+    up = np.where(side_low, g, 1.0 / g)  # u (low) or 2 - u (high)
+    tp = (1.0 / up)[:, None]
+    tpp = np.where(side_low, -1.0, 1.0)[:, None] * tp * tp
+    F = np.exp(sigma * s)
+    F1 = F * sigma * s1 * tp
+    F2 = F * ((sigma * s1 * tp) ** 2 + sigma * (s2 * tp * tp + s1 * tpp))
+    return F, F1, F2
+
+
+def _build_fast_table(sigma: float) -> np.ndarray:
+    """Quintic Hermite coefficients, shape (cells, 12 columns, 6 powers of tau in [0, 1])."""
+    c = np.arange(_FAST_CELLS)
+    side_low = c < 9 * _FAST_R
+    h = 1.0 / (10.0 * _FAST_R)
+    y0, d0, e0 = _exact_columns(c, side_low, sigma)
+    y1, d1, e1 = _exact_columns(c + 1, side_low, sigma)
+    d0, d1, e0, e1 = d0 * h, d1 * h, e0 * h * h, e1 * h * h
+    r0 = y1 - y0 - d0 - 0.5 * e0
+    r1 = d1 - d0 - e0
+    r2 = e1 - e0
+    a3 = 10.0 * r0 - 4.0 * r1 + 0.5 * r2
+    a4 = -15.0 * r0 + 7.0 * r1 - r2
+    a5 = 6.0 * r0 - 3.0 * r1 + 0.5 * r2
+    return np.stack([y0, d0, 0.5 * e0, a3, a4, a5], axis=-1)
+
+
+_FAST_TABLE = {"contact": _build_fast_table(-1.0), "linear": _build_fast_table(1.0)}
+
+
+def _nu_weights_np(nu: float, scheme: str) -> np.ndarray:
+    if scheme == "contact":
+        return np.array([8.0 * (nu - 0.25) * (nu - 0.5), -16.0 * nu * (nu - 0.5), 8.0 * nu * (nu - 0.25)])
+    return np.array([0.0, (0.5 - nu) / 0.25, (nu - 0.25) / 0.25])
+
+
+@functools.lru_cache(maxsize=32)
+def _fast_table_for_nu(nu: float, scheme: str) -> np.ndarray:
+    """Cell polynomials already combined in nu (concrete nu): shape (cells, 4, 6)."""
+    w = _nu_weights_np(nu, scheme)
+    tab = _FAST_TABLE[scheme].reshape(_FAST_CELLS, 4, 3, _FAST_DEG + 1)
+    return np.einsum("ckjp,j->ckp", tab, w)
+
+
+def _poly_at(columns, k, tau, dtype):
+    """Horner in tau of one column's cell polynomial; ``columns`` (cells, 6) NumPy."""
+    coef = [jnp.asarray(np.ascontiguousarray(columns[:, p]), dtype) for p in range(_FAST_DEG + 1)]
+    acc = coef[-1][k]
+    for p in range(_FAST_DEG - 1, -1, -1):
+        acc = acc * tau + coef[p][k]
+    return acc
+
+
+def _outside_fast(g, nu, scheme, dtype):
+    """C beyond the table (asymptote x exp(r(d))), evaluated directly (not in logs)."""
+    pi = math.pi
+    ln16, ln4 = math.log(16.0), math.log(4.0)
+    (r_lo_e, c_lo), (r_hi_e, c_hi) = _edge_match(nu, scheme, dtype)
+    t = jnp.log(jnp.maximum(g, jnp.finfo(dtype).tiny))
+    low = t < 0.0
+    # a << b: g = a/b clipped to <= 0.1
+    t_lo = jnp.where(g < 0.1, t, _T_MIN)  # g-based tests, consistent with the table's
+    g_lo = jnp.where(g < 0.1, g, 0.1)
+    one_m = 1.0 - nu
+    lo = (
+        pi**2 / (4.0 * one_m) * jnp.ones_like(g_lo),
+        pi**2 / 4.0 * jnp.ones_like(g_lo),
+        pi * jnp.sqrt(g_lo) / (3.0 * one_m) * (1.0 + nu * (ln16 - t_lo - 5.0)),
+        pi**2 / (16.0 * one_m * g_lo),
+    )
+    # a >> b: 1/g = b/a clipped to <= 0.1, Lambda = ln(16 (a/b)^2)
+    t_hi = jnp.where(g > 10.0, t, _T_MAX)
+    g_hi = jnp.where(g > 10.0, g, 10.0)
+    lam = ln16 + 2.0 * t_hi
+    l2 = lam - 2.0 * nu
+    den = one_m * lam + 2.0 * nu
+    den3 = one_m * lam - 2.0 + 4.0 * nu
+    hi = (
+        2.0 * pi * g_hi / l2 * (1.0 + (3.0 - ln4) / l2),
+        2.0 * pi * g_hi * (1.0 + one_m * (3.0 - ln4) / den) / den,
+        2.0 * pi * g_hi * jnp.sqrt(g_hi) / (3.0 * den3),
+        pi / 4.0 * (1.0 - (nu * lam - 2.0) / den3),
+    )
+    # per coefficient, no stacking: everything per contact stays one fused elementwise loop
+    d = jnp.where(low, _T_MIN - t_lo, t_hi - _T_MAX)
+    decay = jnp.exp(-d / _LAMBDA)
+    out = []
+    for kk in range(4):
+        r = jnp.where(low, r_lo_e[..., kk] + c_lo[..., kk] * d, r_hi_e[..., kk] + c_hi[..., kk] * d) * decay
+        out.append(jnp.where(low, lo[kk], hi[kk]) * jnp.exp(r))
+    return out
+
+
+@functools.partial(jax.jit, static_argnames=("scheme", "nu_value"))
+def _kalker_fast(g, nu, *, scheme, nu_value):
+    """Fast evaluation (``method="fast"``); ``nu_value``: the concrete scalar nu, or None."""
+    dtype = g.dtype
+    nu = jnp.clip(nu, 0.0, 0.5)
+    out_shape = jnp.broadcast_shapes(g.shape, nu.shape)
+    # inside the table: locate the cell in u (where-based clamps keep the derivative)
+    gi = jnp.where(g < 0.1, 0.1, jnp.where(g > 10.0, 10.0, g))
+    u = jnp.where(gi <= 1.0, gi, 2.0 - 1.0 / gi)
+    x = (10.0 * _FAST_R) * u - _FAST_R
+    k = jnp.clip(jnp.floor(x), 0, _FAST_CELLS - 1)
+    tau = x - k
+    k = k.astype(jnp.int32)
+    if nu_value is not None:  # nu combined in the table (built once per nu value, NumPy)
+        tab = _fast_table_for_nu(nu_value, scheme)
+        p = [_poly_at(tab[:, kk], k, tau, dtype) for kk in range(4)]
+    else:  # traced nu: combine the three nu columns per contact
+        tab = _FAST_TABLE[scheme]
+        w = _nu_weights(nu, scheme)
+        cols = (0, 1, 2) if scheme == "contact" else (1, 2)
+        p = [sum(w[j] * _poly_at(tab[:, 3 * kk + j], k, tau, dtype) for j in cols) for kk in range(4)]
+    if scheme == "contact":
+        p = [1.0 / pk for pk in p]
+    inside = (g >= 0.1) & (g <= 10.0)
+    outside = _outside_fast(g, nu, scheme, dtype)
+    return tuple(jnp.broadcast_to(jnp.where(inside, p[kk], outside[kk]), out_shape) for kk in range(4))
+
+
+def creep_coefficients(a: ArrayLike, b: ArrayLike, G: ArrayLike, nu: ArrayLike, *, scheme: str = "contact",
+                       method: str = "fast"):
     """Kalker's creep coefficients (f11, f22, f23, f33) for an ellipse (a, b).
 
     f11 = G a b C11 [N], f22 = G a b C22 [N], f23 = G (ab)^{3/2} C23 [N m],
@@ -276,12 +453,12 @@ def creep_coefficients(a: ArrayLike, b: ArrayLike, G: ArrayLike, nu: ArrayLike, 
 
     Args:
         a, b: semi-axes [m] (a along the rolling direction), > 0.
-        G: shear modulus [Pa]; nu: Poisson's ratio; scheme: see
+        G: shear modulus [Pa]; nu: Poisson's ratio; scheme, method: see
             `kalker_coefficients`.
     """
     a = jnp.asarray(a)
     b = jnp.asarray(b)
-    c11, c22, c23, c33 = kalker_coefficients(a / b, nu, scheme=scheme)
+    c11, c22, c23, c33 = kalker_coefficients(a / b, nu, scheme=scheme, method=method)
     ab = a * b
     G = jnp.asarray(G)
     return G * ab * c11, G * ab * c22, G * ab * jnp.sqrt(ab) * c23, G * ab * ab * c33
