@@ -16,13 +16,23 @@ from jaxrail.track.irregularity import (CHANNELS, Irregularity, load_irregularit
 from jaxrail.track.layout import (GRAVITY, RAIL_DISTANCE, Track, angle_to_cant, cant_deficiency, cant_to_angle,
                                   curve, equilibrium_cant, equilibrium_speed, quasi_static_acceleration, straight,
                                   track_plane_acceleration)
+from jaxrail.track.scenarios import (SEED003_TABLE, Scenario, seed000_constant_speed_irregularity, seed000_curve,
+                                     seed001_decreasing_speed, seed001_decreasing_speed_irregularity,
+                                     seed001_ride_irregularity, seed003_scenario, seed003_scenarios, seed004_curve)
+from jaxrail.track.spectra import ERRIB176, FRA, Chinese, German, Spectrum, spectra_names, spectrum
 from jaxrail.track.speed import ConstantSpeed, LinearSpeed
 from jaxrail.track.state import TrackState
+from jaxrail.track.synthesis import irregularities, irregularity, sample
 
 __all__ = [
     "TrackState", "Track", "straight", "curve",
     "cant_to_angle", "angle_to_cant", "equilibrium_cant", "cant_deficiency", "quasi_static_acceleration",
     "track_plane_acceleration", "equilibrium_speed", "GRAVITY", "RAIL_DISTANCE",
     "Irregularity", "CHANNELS", "window", "load_irregularity_csv", "save_irregularity_csv",
+    "irregularity", "irregularities", "sample",
+    "Spectrum", "German", "ERRIB176", "FRA", "Chinese", "spectrum", "spectra_names",
     "ConstantSpeed", "LinearSpeed",
+    "Scenario", "SEED003_TABLE", "seed000_curve", "seed004_curve", "seed003_scenario", "seed003_scenarios",
+    "seed001_decreasing_speed", "seed001_decreasing_speed_irregularity", "seed001_ride_irregularity",
+    "seed000_constant_speed_irregularity",
 ]

@@ -1,0 +1,129 @@
+"""The seeds' track scenarios as presets (shared/seeds/000-004).
+
+Each preset returns a `Scenario` (track + speed profile) or an
+`Irregularity`.  Where a seed does not state a number that a track needs
+(transition and body lengths, curve direction, spectrum level), the preset
+chooses one and says so in its docstring; every such choice is a keyword
+argument.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+
+from jaxrail.track.irregularity import Irregularity
+from jaxrail.track.layout import Track, curve, straight
+from jaxrail.track.speed import ConstantSpeed, LinearSpeed
+from jaxrail.track.synthesis import irregularity
+
+#: seed 003, Table 2: name -> (radius [m] or None for tangent, speed [km/h], cant [mm])
+SEED003_TABLE = {
+    "OS1": (300.0, 88.0, 150.0),
+    "OS2": (600.0, 125.0, 150.0),
+    "OS3": (1000.0, 161.0, 150.0),
+    "OS4": (3200.0, 263.0, 100.0),
+    "OS5": (None, 300.0, 0.0),
+}
+
+
+class Scenario(eqx.Module):
+    """A track with the speed profile it is run at.
+
+    Attributes:
+        track: `Track`.
+        speed: `ConstantSpeed` or `LinearSpeed`.
+        name: short name (static).
+        description: where the numbers come from (static).
+    """
+
+    track: Track
+    speed: ConstantSpeed | LinearSpeed
+    name: str = eqx.field(static=True)
+    description: str = eqx.field(static=True, default="")
+
+
+def seed000_curve(speed_kmh: float = 350.0, *, irregularity: Irregularity | None = None,
+                  length: float = 1000.0, transition: float = 600.0, start: float = 300.0,
+                  direction: str = "left") -> Scenario:
+    """Seed 000's curving check: R = 5000 m with 110 mm cant deficiency (GB/T 5599 indices).
+
+    The seed states only the radius and the cant deficiency.  The cant is set so
+    that the deficiency is 110 mm at ``speed_kmh`` (default 350 km/h, the seed's
+    highest evaluation speed): h = 1.5 v^2 / (g R) - 0.110 = 179.1 mm at
+    350 km/h.  Transition 600 m, body 1000 m, tangent 300 m and a left curve are
+    jaxrail's choices.
+    """
+    v = speed_kmh / 3.6
+    tr = curve(5000.0, speed=v, cant_deficiency=0.110, length=length, transition=transition,
+               direction=direction, start=start, irregularity=irregularity)
+    return Scenario(tr, ConstantSpeed(v), "seed000-R5000",
+                    f"seed 000: R5000 m, 110 mm cant deficiency at {speed_kmh:g} km/h")
+
+
+def seed004_curve(*, irregularity: Irregularity | None = None, length: float = 300.0, transition: float = 100.0,
+                  start: float = 100.0, direction: str = "left") -> Scenario:
+    """Seed 004 Table 3, curved track: R = 300 m, 125 mm superelevation, 70 km/h (rail cant 1/40).
+
+    Cant deficiency 67.7 mm, a_q = 0.443 m/s^2.  Transition 100 m, body 300 m,
+    tangent 100 m and a left curve are jaxrail's choices (not in the seed).
+    """
+    tr = curve(300.0, 0.125, length=length, transition=transition, direction=direction, start=start,
+               irregularity=irregularity)
+    return Scenario(tr, ConstantSpeed(70.0 / 3.6), "seed004-R300", "seed 004 Table 3: R300 m, 125 mm, 70 km/h")
+
+
+def seed003_scenario(name: str, *, irregularity: Irregularity | None = None,
+                     duration: float = 60.0) -> Scenario:
+    """One of seed 003's operational scenarios OS1-OS5 (Table 2).
+
+    Right-hand curves (the seed's vehicle runs "on a right hand curved track"
+    on OS1-OS4) entered after a 300 m tangent and a 200 m clothoid
+    transition; the body is long enough for ``duration`` seconds (60 s in the
+    seed) at the scenario speed.  OS5 is tangent track at 300 km/h.  The
+    scenarios run at a_q of about 1.0 m/s^2 (seed: a_y,lim = 0.98 m/s^2).
+    """
+    if name not in SEED003_TABLE:
+        raise ValueError(f"seed003_scenario: name must be one of {tuple(SEED003_TABLE)}, got {name!r}")
+    radius, v_kmh, cant_mm = SEED003_TABLE[name]
+    v = v_kmh / 3.6
+    if radius is None:
+        tr = straight(irregularity)
+    else:
+        body = max(v * duration - 500.0, 100.0)
+        tr = curve(radius, cant_mm / 1000.0, length=body, transition=200.0, direction="right", start=300.0,
+                   irregularity=irregularity)
+    return Scenario(tr, ConstantSpeed(v), f"seed003-{name}", f"seed 003 Table 2 {name}")
+
+
+def seed003_scenarios(*, irregularity: Irregularity | None = None) -> dict[str, Scenario]:
+    """All of seed 003's scenarios OS1-OS5 (see `seed003_scenario`)."""
+    return {k: seed003_scenario(k, irregularity=irregularity) for k in SEED003_TABLE}
+
+
+def seed001_decreasing_speed(v_min_kmh: float = 100.0, *, smoothing: float = 0.5) -> LinearSpeed:
+    """Seed 001 §5.1: 700 km/h, deceleration 5.56 m/s^2, floored smoothly at ``v_min_kmh`` (jaxrail's choice)."""
+    return LinearSpeed(700.0 / 3.6, -5.56, v_min_kmh / 3.6, smoothing=smoothing)
+
+
+def seed001_decreasing_speed_irregularity(seed, *, level: str = "low", start: float = 0.0) -> Irregularity:
+    """Seed 001 §5.1 excitation: 2 s at 700 km/h (388.9 m), wavelengths 40-100 m, 30 harmonics.
+
+    The spectrum is ERRI B176 (the seed's spectrum for its line); the level
+    (``'low'``) is jaxrail's choice.
+    """
+    return irregularity(f"erri-b176-{level}", 2.0 * 700.0 / 3.6, seed, wavelengths=(40.0, 100.0),
+                        n_harmonics=30, ds=0.5, start=start)
+
+
+def seed001_ride_irregularity(seed, length: float = 2000.0, *, level: str = "low") -> Irregularity:
+    """Seed 001 ride runs: ERRI B176, wavelengths 1-139 m, 300 harmonics (level ``'low'``: jaxrail's choice)."""
+    return irregularity(f"erri-b176-{level}", length, seed, wavelengths=(1.0, 139.0), n_harmonics=300, ds=0.125)
+
+
+def seed000_constant_speed_irregularity(seed, *, start: float = 0.0) -> Irregularity:
+    """Seed 000 constant-speed method: 200 m of AAR class 5 (= FRA class 5 here), then smooth track.
+
+    The FFT harmonic set needs lambda_max <= 200 m, so the band is 1.524-200 m
+    (the FRA default band is 1.524-304.8 m).
+    """
+    return irregularity("aar-5", 200.0, seed, wavelengths=(1.524, 200.0), start=start)
