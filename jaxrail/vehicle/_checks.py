@@ -1,0 +1,40 @@
+"""Construction-time checks of parameter leaves (concrete values only)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike
+
+
+def as_leaf(value: ArrayLike) -> Array:
+    """A float array leaf in the default float dtype."""
+    if hasattr(value, "dtype") and jnp.issubdtype(value.dtype, jnp.floating):
+        return jnp.asarray(value)
+    return jnp.asarray(value, dtype=jnp.result_type(float))
+
+
+def concrete(x) -> np.ndarray | None:
+    """``x`` as a NumPy array, or None when it is traced (no check possible)."""
+    try:
+        return np.asarray(x)
+    except Exception:
+        return None
+
+
+def check(owner: str, name: str, value, *, positive: bool = False, nonnegative: bool = False,
+          finite: bool = True, low: float | None = None, high: float | None = None) -> None:
+    """Raise ValueError naming ``owner.name`` when a concrete value violates a bound."""
+    v = concrete(value)
+    if v is None or v.dtype == object:
+        return
+    if finite and not np.all(np.isfinite(v)):
+        raise ValueError(f"{owner}.{name} must be finite, got {v}")
+    if positive and np.any(v <= 0):
+        raise ValueError(f"{owner}.{name} must be > 0, got {v}")
+    if nonnegative and np.any(v < 0):
+        raise ValueError(f"{owner}.{name} must be >= 0, got {v}")
+    if low is not None and np.any(v < low):
+        raise ValueError(f"{owner}.{name} must be >= {low}, got {v}")
+    if high is not None and np.any(v > high):
+        raise ValueError(f"{owner}.{name} must be <= {high}, got {v}")

@@ -1,0 +1,702 @@
+"""Equations of motion of a complete railway vehicle: ``VehicleModel.rhs(t, x, args)``.
+
+The model (docs/model.md writes every equation):
+
+* Bodies: wheelsets (lateral y and yaw psi free; vertical z and roll phi follow the
+  rigid wheel/rail contact constraint of the `ContactTable`), bogie frames and carbody
+  (y, z, phi, theta, psi in ``config="full"``; y, phi, psi in ``config="lateral"``).
+  Coordinates are relative to the ideal (design) track centreline at each body's
+  nominal position; the reference frame travels with the carbody centre.
+* Pose map: q -> (n_bodies, 6) poses (x, y, z, phi, theta, psi).  Wheelset z and phi are
+  ``z_rail(s) + z_table(y_rel)`` and ``roll_rail(s) + roll_table(y_rel)`` with
+  y_rel = y - alignment(s).  Because the constraint is part of the pose map, the
+  lateral components of the normal contact forces (gravitational stiffness, flange
+  force) follow exactly by virtual work: Q_y = F_y + F_z dz/dy + M_x dphi/dy.
+* Force elements: 3-D bushings at points in space (exact rotation matrices), with
+  vertical static preloads balancing gravity; bilinear (unloading) dampers; Maxwell yaw
+  and lateral dampers (force as an internal state in kN); smoothed axlebox clearance,
+  progressive bump stops; anti-roll bar and secondary bending stiffness.  Generalised
+  forces are Q = -J^T f with J from ``jax.vjp`` of the element kinematics, so the elastic
+  forces derive from a potential (energy-consistent by construction).
+* Wheel/rail: normal loads from the quasi-static vertical and roll balance of each
+  wheelset; nonlinear creepages (longitudinal, lateral, spin incl. curvature and
+  yaw rate); Hertz ellipse from the table's curvatures; any `CreepLaw`; gyroscopic
+  moments of the spinning wheelset.
+* Track input (``args.track``): alignment, level, roll (cant + cross level) and gauge as
+  functions of distance; curvature and its rate give centripetal and yaw pseudo-forces.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+
+from jaxrail._smooth import softplus
+from jaxrail.contact.creep import CreepLaw, Polach
+from jaxrail.contact.hertz import hertz_ellipse
+from jaxrail.contact.table import ContactTable
+from jaxrail.vehicle.elements import (bilinear_damper_force, bilinear_damper_velocity, dead_band,
+                                      dead_band_potential, progressive_stop_force, progressive_stop_potential,
+                                      rotation_matrix)
+from jaxrail.vehicle.inputs import RunInputs
+from jaxrail.vehicle.layout import StateLayout
+from jaxrail.vehicle.params import VehicleParams
+
+__all__ = ["VehicleModel", "WheelRailState", "CONFIGS"]
+
+CONFIGS = ("full", "lateral")
+_BODY_DOFS = {"full": ("y", "z", "phi", "theta", "psi"), "lateral": ("y", "phi", "psi")}
+_POSE_INDEX = {"x": 0, "y": 1, "z": 2, "phi": 3, "theta": 4, "psi": 5}
+_KN = 1.0e3  # internal damper forces are states in kN
+
+
+class WheelRailState(eqx.Module):
+    """Wheel/rail quantities of every wheel, shape (n_wheelsets, 2) [left, right] (SI).
+
+    Q vertical wheel load [N] (>= 0 in contact; negative before the softplus floor means
+    lift-off), Y lateral wheel/rail force on the wheel in the track frame [N] (+ left),
+    N normal load [N], creepages xi, eta, spin [-, -, 1/m], creep forces Fx, Fy [N] and spin
+    moment Mz [N m] in the contact frames, contact angle [rad], lateral contact position on
+    the wheel profile [m] (the profile's y, toward the field side) and on the rail,
+    semi-axes a, b [m], wear number T-gamma [N], y_rel the wheelset shift relative to the
+    rails [m] (shape (n_wheelsets,)).
+    """
+
+    Q: Array
+    Y: Array
+    N: Array
+    xi: Array
+    eta: Array
+    spin: Array
+    Fx: Array
+    Fy: Array
+    Mz: Array
+    contact_angle: Array
+    wheel_contact: Array
+    rail_contact: Array
+    a: Array
+    b: Array
+    wear_number: Array
+    y_rel: Array
+
+
+def _stack_tables(tables: Sequence[ContactTable]) -> ContactTable:
+    shapes = {t.y.shape for t in tables}
+    if len(shapes) != 1:
+        raise ValueError("VehicleModel: per-wheelset contact tables must have the same number of nodes")
+    leaves = [jax.tree.flatten(t)[0] for t in tables]
+    treedef = jax.tree.structure(tables[0])
+    return jax.tree.unflatten(treedef, [jnp.stack(xs) for xs in zip(*leaves)])
+
+
+class VehicleModel(eqx.Module):
+    """A railway vehicle as one smooth ODE right-hand side.
+
+    Args:
+        params: `VehicleParams` (e.g. ``jaxrail.vehicles.high_speed_car()``).
+        contact: a `ContactTable` used by every wheelset, or a sequence of one table per
+            wheelset (front first; same number of nodes), e.g. worn and new wheels.
+        creep: a creep law (default ``Polach()``); ``mu`` lives in the law.
+        config: ``"full"`` (frames and carbody with y, z, phi, theta, psi) or ``"lateral"``
+            (y, phi, psi only: seed 002's 17-DOF set plus damper states).
+        speed_state: forward speed (and distance) as states, decelerated by the
+            longitudinal creep forces (for DELR, seed 001 eq. 6).
+        gauge_irregularity: evaluate left/right contact at y_rel -+ gauge/2 (two table
+            look-ups per wheelset) so gauge irregularities act.
+        hertz_method: ``"fast"`` (default, smooth fit, 6e-6 relative) or ``"exact"``.
+
+    State: ``x = [q, q_dot, internal]`` (`layout`, `state_names`); internal states are the
+    Maxwell damper forces in kN (yaw dampers per bogie and side, then lateral dampers),
+    then speed and distance when ``speed_state``.
+    """
+
+    params: VehicleParams
+    contact: ContactTable
+    creep: CreepLaw
+    floor_height: Float[Array, ""]
+    config: str = eqx.field(static=True, default="full")
+    speed_state: bool = eqx.field(static=True, default=False)
+    gauge_irregularity: bool = eqx.field(static=True, default=False)
+    per_wheelset_tables: bool = eqx.field(static=True, default=False)
+    hertz_method: str = eqx.field(static=True, default="fast")
+
+    def __init__(self, params: VehicleParams, contact: ContactTable | Sequence[ContactTable],
+                 creep: CreepLaw | None = None, *, config: str = "full", speed_state: bool = False,
+                 gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2):
+        if not isinstance(params, VehicleParams):
+            raise TypeError(f"VehicleModel.params must be VehicleParams, got {type(params).__name__}")
+        if config not in CONFIGS:
+            raise ValueError(f"VehicleModel.config must be one of {CONFIGS}, got {config!r}")
+        if isinstance(contact, ContactTable):
+            self.contact = contact
+            self.per_wheelset_tables = contact.y.ndim == 2
+            if self.per_wheelset_tables and contact.y.shape[0] != params.n_wheelsets:
+                raise ValueError("VehicleModel.contact: stacked tables must have one table per wheelset")
+        else:
+            tables = list(contact)
+            if len(tables) != params.n_wheelsets or not all(isinstance(t, ContactTable) for t in tables):
+                raise ValueError(f"VehicleModel.contact: give one ContactTable or {params.n_wheelsets} "
+                                 "tables (one per wheelset)")
+            self.contact = _stack_tables(tables)
+            self.per_wheelset_tables = True
+        if creep is None:
+            creep = Polach()
+        if not isinstance(creep, CreepLaw):
+            raise TypeError(f"VehicleModel.creep must be a CreepLaw, got {type(creep).__name__}")
+        self.params = params
+        self.creep = creep
+        self.config = config
+        self.speed_state = bool(speed_state)
+        self.gauge_irregularity = bool(gauge_irregularity)
+        self.hertz_method = hertz_method
+        self.floor_height = jnp.asarray(floor_height, dtype=jnp.result_type(float))
+
+    # ================================================================ layout
+    @property
+    def n_wheelsets(self) -> int:
+        return self.params.n_wheelsets
+
+    @property
+    def n_bogies(self) -> int:
+        return self.params.n_bogies
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        return (tuple(f"wheelset{i}" for i in range(self.n_wheelsets))
+                + tuple(f"frame{j}" for j in range(self.n_bogies)) + ("carbody",))
+
+    def _coordinates(self) -> list[tuple[str, str]]:
+        coords = []
+        for i in range(self.n_wheelsets):
+            coords += [(f"wheelset{i}", "y"), (f"wheelset{i}", "psi")]
+        for j in range(self.n_bogies):
+            coords += [(f"frame{j}", d) for d in _BODY_DOFS[self.config]]
+        coords += [("carbody", d) for d in _BODY_DOFS[self.config]]
+        return coords
+
+    @property
+    def n_yaw_dampers(self) -> int:
+        return 0 if self.params.yaw_damper is None else 2 * self.n_bogies
+
+    @property
+    def n_lateral_maxwell(self) -> int:
+        return self.n_bogies if self.params.secondary.lateral_damper_maxwell else 0
+
+    def _internal(self) -> list[tuple[str, str]]:
+        out = []
+        for j in range(self.n_bogies if self.params.yaw_damper is not None else 0):
+            out += [(f"yaw_damper{j}{side}", "force_kN") for side in ("L", "R")]
+        for j in range(self.n_lateral_maxwell):
+            out.append((f"lateral_damper{j}", "force_kN"))
+        if self.speed_state:
+            out += [("vehicle", "speed"), ("vehicle", "distance")]
+        return out
+
+    @property
+    def layout(self) -> StateLayout:
+        """Named state layout (positions, velocities, internal states)."""
+        return StateLayout.build(self._coordinates(), self._internal())
+
+    @property
+    def n_states(self) -> int:
+        return 2 * len(self._coordinates()) + len(self._internal())
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return self.layout.names
+
+    def replace(self, **changes: Any) -> "VehicleModel":
+        """Copy with parameters replaced, e.g. ``model.replace(primary__kx=1e7)``."""
+        return eqx.tree_at(lambda m: m.params, self, self.params.replace(**changes))
+
+    def inputs(self, speed: ArrayLike, track: Any = None, s0: ArrayLike = 0.0) -> RunInputs:
+        """Running conditions (the ``args`` of `rhs`): speed [m/s] or a speed profile, track."""
+        return RunInputs(speed=speed, track=track, s0=jnp.asarray(s0, dtype=jnp.result_type(float)))
+
+    def equilibrium_state(self, args: RunInputs | None = None) -> Array:
+        """The nominal state: zero displacements (the static equilibrium on straight track,
+        preloads balance gravity), zero damper forces; speed and distance from ``args``."""
+        x = jnp.zeros(self.n_states, dtype=jnp.result_type(float))
+        if self.speed_state:
+            v0 = jnp.asarray(30.0) if args is None else args.speed_at(0.0)
+            s0 = jnp.asarray(0.0) if args is None else args.s0
+            x = x.at[-2].set(v0).at[-1].set(s0)
+        return x
+
+    # ================================================================ geometry
+    def _static_geometry(self):
+        """Nominal CG positions (n_bodies, 3), masses and inertias (n_bodies, 6) in pose space."""
+        p = self.params
+        xw = p.wheelset_positions()
+        nw, nb = self.n_wheelsets, self.n_bogies
+        dt = xw.dtype
+        cg = jnp.concatenate([
+            jnp.stack([xw, jnp.zeros(nw, dt), jnp.full(nw, p.wheelset.radius, dt)], axis=1),
+            jnp.stack([p.bogie_positions, jnp.zeros(nb, dt), jnp.full(nb, p.frame.cg_height, dt)], axis=1),
+            jnp.stack([jnp.zeros((), dt), jnp.zeros((), dt), p.carbody.cg_height])[None],
+        ])
+        w, f, c = p.wheelset, p.frame, p.carbody
+        inertia = jnp.concatenate([
+            jnp.tile(jnp.stack([w.mass, w.mass, w.mass, w.roll_inertia, w.spin_inertia, w.yaw_inertia]), (nw, 1)),
+            jnp.tile(jnp.stack([f.mass, f.mass, f.mass, f.roll_inertia, f.pitch_inertia, f.yaw_inertia]), (nb, 1)),
+            jnp.stack([c.mass, c.mass, c.mass, c.roll_inertia, c.pitch_inertia, c.yaw_inertia])[None],
+        ])
+        return cg, inertia
+
+    def _q_index(self):
+        """Static map from reduced coordinates to pose entries: (body index, pose index)."""
+        names = self.body_names
+        bi, pi = [], []
+        for body, dof in self._coordinates():
+            bi.append(names.index(body))
+            pi.append(_POSE_INDEX[dof])
+        return np.asarray(bi), np.asarray(pi)
+
+    def _track_state(self, args: RunInputs, s: Array):
+        """Track quantities at distance(s) s (zeros for ideal straight track)."""
+        names = ("alignment", "alignment_ds", "level", "level_ds", "roll", "roll_ds", "gauge", "gauge_ds",
+                 "curvature", "curvature_ds")
+        if args is None or args.track is None:
+            z = jnp.zeros_like(s)
+            return {k: z for k in names}
+        ts = jax.vmap(args.track)(jnp.atleast_1d(s))
+        return {k: jnp.reshape(getattr(ts, k), jnp.shape(s)) for k in names}
+
+    def _contact_at(self, y_left: Array, y_right: Array):
+        """Contact quantities of every wheelset: left fields at y_left, right at y_right."""
+        tab = self.contact
+        if self.per_wheelset_tables:
+            cl = jax.vmap(lambda t, y: t.at(y))(tab, y_left)
+            cr = cl if y_right is y_left else jax.vmap(lambda t, y: t.at(y))(tab, y_right)
+            r0l, r0r = tab.r0_left, tab.r0_right
+        else:
+            cl = tab.at(y_left)
+            cr = cl if y_right is y_left else tab.at(y_right)
+            r0l = jnp.broadcast_to(tab.r0_left, y_left.shape)
+            r0r = jnp.broadcast_to(tab.r0_right, y_left.shape)
+        return cl, cr, r0l, r0r
+
+    def _poses(self, q: Array, s: Array, args: RunInputs):
+        """Body poses (n_bodies, 6) from coordinates q at carbody distance s.
+
+        Also returns the wheelset-relative quantities needed by the contact."""
+        p = self.params
+        nw = self.n_wheelsets
+        bi, pi = self._q_index()
+        n_bodies = nw + self.n_bogies + 1
+        xw = p.wheelset_positions()
+        xb = p.bogie_positions
+        x_all = jnp.concatenate([xw, xb, jnp.zeros((1,), xw.dtype)])
+        # ideal curve: offset and heading of the design centreline at each body (Taylor about s)
+        tr0 = self._track_state(args, s)
+        kap, kap_ds = tr0["curvature"], tr0["curvature_ds"]
+        y_curve = kap * x_all ** 2 / 2 + kap_ds * x_all ** 3 / 6
+        psi_curve = kap * x_all + kap_ds * x_all ** 2 / 2
+        P = jnp.zeros((n_bodies, 6), q.dtype).at[bi, pi].add(q)
+        P = P.at[:, 1].add(y_curve).at[:, 5].add(psi_curve)
+        # wheelsets: constraint from the contact table
+        trw = self._track_state(args, s + xw)
+        y_w = P[:nw, 1] - y_curve[:nw]
+        y_rel = y_w - trw["alignment"]
+        if self.gauge_irregularity:
+            yl, yr = y_rel - trw["gauge"] / 2, y_rel + trw["gauge"] / 2
+        else:
+            yl = yr = y_rel
+        cl, cr, r0l, r0r = self._contact_at(yl, yr)
+        if self.gauge_irregularity:
+            z_tab, roll_tab = (cl.z + cr.z) / 2, (cl.roll + cr.roll) / 2
+        else:
+            z_tab, roll_tab = cl.z, cl.roll
+        P = P.at[:nw, 2].set(trw["level"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
+        aux = dict(y_rel=y_rel, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
+        return P, aux
+
+    # ================================================================ elements
+    def _element_points(self):
+        """Static connectivity and nominal points of all translational elements."""
+        p = self.params
+        nw, nb, na = self.n_wheelsets, self.n_bogies, p.n_axles_per_bogie
+        xw = p.wheelset_positions()
+        b1, b2 = p.primary.semi_spacing, p.secondary.semi_spacing
+        iw = np.arange(nw)
+        jb = np.repeat(np.arange(nb), na)                     # bogie of each wheelset
+        frame_of = nw + jb
+        # primary bushings: wheelset (A) - frame (B), two per wheelset [left, right]
+        prim_A = np.repeat(iw, 2)
+        prim_B = np.repeat(frame_of, 2)
+        side = jnp.tile(jnp.array([1.0, -1.0], xw.dtype), nw)
+        prim_loc = jnp.stack([jnp.repeat(xw, 2), side * b1, jnp.full(2 * nw, p.primary.height, xw.dtype)], axis=1)
+        # secondary air springs: frame (A) - carbody (B), two per bogie
+        sec_A = np.repeat(nw + np.arange(nb), 2)
+        sec_B = np.full(2 * nb, nw + nb)
+        side_b = jnp.tile(jnp.array([1.0, -1.0], xw.dtype), nb)
+        sec_loc = jnp.stack([jnp.repeat(p.bogie_positions, 2), side_b * b2,
+                             jnp.full(2 * nb, p.secondary.height, xw.dtype)], axis=1)
+        # lateral damper and bump stop: frame - carbody at the bogie centre
+        lat_loc = jnp.stack([p.bogie_positions, jnp.zeros(nb, xw.dtype),
+                             jnp.full(nb, p.secondary.lateral_damper.height, xw.dtype)], axis=1)
+        return dict(prim=(prim_A, prim_B, prim_loc), sec=(sec_A, sec_B, sec_loc),
+                    lat=(nw + np.arange(nb), np.full(nb, nw + nb), lat_loc))
+
+    def _yaw_damper_ends(self):
+        """Frame-end and carbody-end points (2 nb, 3) of the yaw dampers [bogie, side]."""
+        yd = self.params.yaw_damper
+        xb = self.params.bogie_positions
+        nb = self.n_bogies
+        sig = jnp.tile(jnp.array([1.0, -1.0], xb.dtype), nb)            # side: +1 left
+        xbr = jnp.repeat(xb, 2)
+        toward_centre = -jnp.sign(xbr) + (xbr == 0)                     # +1 for a rear bogie
+        lc, ls = yd.length * jnp.cos(yd.angle), yd.length * jnp.sin(yd.angle)
+        h = jnp.full(2 * nb, yd.damper.height, xb.dtype)
+        b = yd.semi_spacing
+        if yd.layout in ("OI", "OO"):
+            spread = 1.0 if yd.layout == "OI" else -1.0
+            pf = jnp.stack([xbr + toward_centre * yd.frame_offset, sig * b, h], axis=1)
+            pc = pf + jnp.stack([toward_centre * lc, spread * sig * ls, 0 * h], axis=1)
+        elif yd.layout == "SS":
+            pf = jnp.stack([xbr + sig * yd.frame_offset, sig * b, h], axis=1)
+            pc = pf + jnp.stack([sig * lc, sig * ls, 0 * h], axis=1)
+        else:  # ASS
+            pc = jnp.stack([xbr + sig * yd.frame_offset, sig * (b + ls), h], axis=1)
+            pf = pc - jnp.stack([sig * lc, sig * ls, 0 * h], axis=1)
+        return pf, pc
+
+    def _preloads(self, cg):
+        """Static vertical preloads [N] of primary (2 nw,) and secondary (2 nb,) springs.
+
+        Minimum-norm load shares satisfying vertical force and pitch-moment balance of the
+        carbody (over the bogies) and of each frame (over its axles); split equally between
+        the two sides."""
+        p = self.params
+        g = p.gravity
+        xb = p.bogie_positions
+        nb, na = self.n_bogies, p.n_axles_per_bogie
+
+        def share(total, x, x_cg):
+            n = x.shape[0]
+            if n == 1:
+                return jnp.atleast_1d(total)
+            A = jnp.stack([jnp.ones_like(x), x])
+            rhs = jnp.stack([total, total * x_cg])
+            return A.T @ jnp.linalg.solve(A @ A.T, rhs)
+
+        bogie_loads = share(p.carbody.mass * g, xb, jnp.zeros((), xb.dtype))          # (nb,)
+        frame_total = bogie_loads + p.frame.mass * g
+        axle_loads = jax.vmap(lambda T: share(T, p.axle_positions, jnp.zeros((), xb.dtype)))(frame_total)
+        return jnp.repeat(axle_loads.reshape(-1) / 2, 2), jnp.repeat(bogie_loads / 2, 2)
+
+    def _kinematics(self, P: Array, geo) -> dict[str, Array]:
+        """Deflections of all elements for body poses P (n_bodies, 6)."""
+        cg = geo["cg"]
+        R = jax.vmap(rotation_matrix)(P[:, 3], P[:, 4], P[:, 5])          # (n_bodies, 3, 3)
+        t = P[:, :3]
+
+        def point(body, loc):  # displaced position of the point `loc` fixed to `body`
+            r = loc - cg[body]
+            return cg[body] + t[body] + jnp.einsum("eij,ej->ei", R[body], r)
+
+        def bushing(group):
+            A, B, loc = geo["points"][group]
+            return point(A, loc) - point(B, loc)
+
+        out = dict(prim=bushing("prim"), sec=bushing("sec"), lat=bushing("lat")[:, 1], z_cg=t[:, 2])
+        nw, nb = self.n_wheelsets, self.n_bogies
+        frames = nw + np.arange(nb)
+        out["rel_yaw"] = P[frames, 5] - P[-1, 5]
+        out["rel_roll"] = P[frames, 3] - P[-1, 3]
+        if self.params.yaw_damper is not None:
+            pf, pc = geo["yaw_ends"]
+            fb = np.repeat(frames, 2)
+            cb = np.full(2 * nb, nw + nb)
+            vec = point(cb, pc) - point(fb, pf)
+            L0 = jnp.linalg.norm(pc - pf, axis=1)
+            out["yaw"] = jnp.linalg.norm(vec, axis=1) - L0
+        return out
+
+    def _geometry(self):
+        cg, inertia = self._static_geometry()
+        geo = dict(cg=cg, inertia=inertia, points=self._element_points())
+        if self.params.yaw_damper is not None:
+            geo["yaw_ends"] = self._yaw_damper_ends()
+        geo["preload_prim"], geo["preload_sec"] = self._preloads(cg)
+        return geo
+
+    def _element_forces(self, d, dd, internal, geo):
+        """Element forces (same structure as the deflections) and internal-state rates."""
+        p = self.params
+        sm = p.smoothing
+        pr, se = p.primary, p.secondary
+        dt = d["prim"].dtype
+        nb, nw = self.n_bogies, self.n_wheelsets
+        fac_p = jnp.repeat(p.primary_factor.reshape(-1), 1)                       # (2 nw,) [ws, side]
+        # primary bushings
+        k_p = jnp.stack([pr.kx, pr.ky, pr.kz])
+        c_p = jnp.stack([pr.cx, pr.cy, jnp.zeros((), dt)])
+        vd = pr.vertical_damper
+        f_prim = fac_p[:, None] * (k_p * d["prim"]) + c_p * dd["prim"]
+        f_prim = f_prim.at[:, 1].add(fac_p * pr.clearance_stiffness
+                                     * dead_band(d["prim"][:, 1], pr.lateral_clearance, sm.clearance))
+        f_prim = f_prim.at[:, 2].add(bilinear_damper_force(dd["prim"][:, 2], vd.damping, vd.unloaded_damping,
+                                                           vd.unload_velocity, sm.damper_velocity))
+        f_prim = f_prim.at[:, 2].add(geo["preload_prim"])
+        # secondary air springs + vertical dampers
+        k_s = jnp.stack([se.kx, se.ky, se.kz])
+        sv = se.vertical_damper
+        f_sec = k_s * d["sec"]
+        f_sec = f_sec.at[:, 2].add(bilinear_damper_force(dd["sec"][:, 2], sv.damping, sv.unloaded_damping,
+                                                         sv.unload_velocity, sm.damper_velocity))
+        f_sec = f_sec.at[:, 2].add(geo["preload_sec"])
+        # lateral: bump stop (+ plain or Maxwell damper)
+        bs = se.bump_stop
+        f_lat = progressive_stop_force(d["lat"], bs.clearance, bs.deflections, bs.forces, sm.clearance)
+        ld = se.lateral_damper
+        rates = []
+        n_yd = self.n_yaw_dampers
+        f_yaw = None
+        if p.yaw_damper is not None:
+            yd = p.yaw_damper.damper
+            F = internal[:n_yd] * _KN
+            v_dash = bilinear_damper_velocity(F, yd.damping, yd.unloaded_damping, yd.unload_velocity,
+                                              sm.damper_velocity)
+            rates.append(yd.series_stiffness * (dd["yaw"] - v_dash) / _KN)
+            f_yaw = p.yaw_damper_factor.reshape(-1) * F
+        if se.lateral_damper_maxwell:
+            F = internal[n_yd:n_yd + nb] * _KN
+            v_dash = bilinear_damper_velocity(F, ld.damping, ld.unloaded_damping, ld.unload_velocity,
+                                              sm.damper_velocity)
+            rates.append(ld.series_stiffness * (dd["lat"] - v_dash) / _KN)
+            f_lat = f_lat + p.lateral_damper_factor * F
+        else:
+            f_lat = f_lat + p.lateral_damper_factor * bilinear_damper_force(
+                dd["lat"], ld.damping, ld.unloaded_damping, ld.unload_velocity, sm.damper_velocity)
+        forces = dict(prim=f_prim, sec=f_sec, lat=f_lat, z_cg=geo["inertia"][:, 0] * p.gravity,
+                      rel_yaw=se.bending_stiffness * d["rel_yaw"], rel_roll=se.antiroll_stiffness * d["rel_roll"])
+        if f_yaw is not None:
+            forces["yaw"] = f_yaw
+        rate = jnp.concatenate(rates) if rates else jnp.zeros((0,), dt)
+        del nw
+        return forces, rate
+
+    # ================================================================ wheel/rail
+    def _wheel_rail(self, P, Pdot, W_nc, aux, V, t):
+        """Contact forces on the wheelsets: pose-space wrench (nw, 6) and WheelRailState."""
+        p = self.params
+        nw = self.n_wheelsets
+        cs = p.contact
+        cl, cr = aux["cl"], aux["cr"]
+        trw = aux["track_w"]
+        r0 = (aux["r0l"] + aux["r0r"]) / 2
+        y_rel = aux["y_rel"]
+        # rates relative to the rails
+        xw = p.wheelset_positions()
+        tr0 = aux["track_c"]
+        y_curve_dot = V * (tr0["curvature_ds"] * xw ** 2 / 2)
+        ydot_rel = Pdot[:nw, 1] - y_curve_dot - V * trw["alignment_ds"]
+        psi_rel = P[:nw, 5] - (tr0["curvature"] * xw + tr0["curvature_ds"] * xw ** 2 / 2) - trw["alignment_ds"]
+        yaw_rate = Pdot[:nw, 5] - V * (tr0["curvature_ds"] * xw) + V * trw["curvature"]  # absolute yaw rate
+        roll_rate = Pdot[:nw, 3]
+        # normal loads from the quasi-static vertical and roll balance of each wheelset
+        rl, rr = cl.r_left, cr.r_right
+        a_l, a_r = cl.y_contact_left - y_rel, cr.y_contact_right - y_rel
+        dl, dr = cl.contact_angle_left, cr.contact_angle_right
+        Omega = V / r0
+        M_gyro_x = p.wheelset.spin_inertia * Omega * yaw_rate
+        Fz, Fy, Mx = W_nc[:, 2], W_nc[:, 1], W_nc[:, 3] + M_gyro_x
+        rbar = (rl + rr) / 2
+        QL = (-Mx + rbar * Fy + a_r * Fz) / (a_l - a_r)
+        QR = -Fz - QL
+        Q = jnp.stack([QL, QR], axis=1)
+        Qpos = softplus(Q, p.smoothing.load)
+        delta = jnp.stack([dl, dr], axis=1)
+        N = Qpos / jnp.cos(delta)
+        # creepages (contact frames x, t, n; n into the wheel)
+        r = jnp.stack([rl, rr], axis=1)
+        arm = jnp.stack([a_l, a_r], axis=1)
+        xi = 1.0 - r / r0[:, None] - arm * yaw_rate[:, None] / V
+        eta = ((ydot_rel / V - psi_rel)[:, None] + r * roll_rate[:, None] / V) / jnp.cos(delta)
+        sgn = jnp.array([-1.0, 1.0], r.dtype)  # n_L = (0, -sin, cos), n_R = (0, +sin, cos)
+        spin = (yaw_rate[:, None] * jnp.cos(delta) + sgn * Omega[:, None] * jnp.sin(delta)) / V
+        # Hertz ellipse and creep law
+        curv_w = jnp.stack([cl.curvature_wheel_left, cr.curvature_wheel_right], axis=1)
+        curv_r = jnp.stack([cl.curvature_rail_left, cr.curvature_rail_right], axis=1)
+        hz = hertz_ellipse(N, wheel_radius=r, wheel_curvature=curv_w, rail_curvature=curv_r, E=cs.young,
+                           nu=cs.poisson, method=self.hertz_method)
+        cf = self.creep(creepages=(xi, eta, spin), normal_load=N, a=hz.a, b=hz.b, G=cs.shear_modulus,
+                        nu=cs.poisson, speed=V)
+        # wrench on the wheelset about its centre (track frame)
+        ty = jnp.cos(delta)
+        tz = -sgn * jnp.sin(delta)          # t_L = (0, cos, sin), t_R = (0, cos, -sin)
+        ny, nz = sgn * jnp.sin(delta), jnp.cos(delta)
+        Fx_w = cf.Fx
+        Fy_w = cf.Fy * ty
+        Fz_w = cf.Fy * tz
+        rho_y, rho_z = arm, -r
+        Mx_w = rho_y * Fz_w - rho_z * Fy_w
+        My_w = rho_z * Fx_w + cf.Mz * ny
+        Mz_w = -rho_y * Fx_w + cf.Mz * nz
+        wrench = jnp.stack([Fx_w.sum(1), Fy_w.sum(1), Fz_w.sum(1), Mx_w.sum(1), My_w.sum(1), Mz_w.sum(1)], axis=1)
+        # gyroscopic moments of the spinning wheelset (workless)
+        wrench = wrench.at[:, 3].add(M_gyro_x).at[:, 5].add(-p.wheelset.spin_inertia * Omega * roll_rate)
+        # lateral wheel/rail force on the wheel (track frame): normal + creep
+        Y = -Qpos * jnp.tan(delta) * jnp.array([1.0, -1.0], r.dtype) + Fy_w
+        wr = WheelRailState(Q=Q, Y=Y, N=N, xi=xi, eta=eta, spin=spin, Fx=cf.Fx, Fy=cf.Fy, Mz=cf.Mz,
+                            contact_angle=delta,
+                            wheel_contact=jnp.stack([cl.wheel_contact_left, cr.wheel_contact_right], axis=1),
+                            rail_contact=jnp.stack([cl.rail_contact_left, cr.rail_contact_right], axis=1),
+                            a=hz.a, b=hz.b, wear_number=cf.wear_number, y_rel=y_rel)
+        del t
+        return wrench, wr
+
+    # ================================================================ rhs
+    def _split(self, x):
+        nq = len(self._coordinates())
+        return x[:nq], x[nq:2 * nq], x[2 * nq:]
+
+    def _speed_distance(self, t, x, args):
+        if self.speed_state:
+            return x[-2], x[-1]
+        return args.speed_at(t), args.distance_at(t)
+
+    def _evaluate(self, t, x, args):
+        """Everything at (t, x): accelerations, internal rates, wheel/rail state, poses."""
+        p = self.params
+        q, qd, internal = self._split(x)
+        V, s = self._speed_distance(t, x, args)
+        geo = self._geometry()
+        nw = self.n_wheelsets
+        bi, pi = self._q_index()
+
+        # one linearisation of the pose map gives the poses, their rates (incl. the track
+        # moving under the vehicle, ds/dt = V) and, transposed, the map of forces to q
+        P, pose_jvp, aux = jax.linearize(lambda q_, s_: self._poses(q_, s_, args), q, s, has_aux=True)
+        Pdot = pose_jvp(qd, V)
+        kin = lambda P_: self._kinematics(P_, geo)  # noqa: E731
+        d, kin_vjp = jax.vjp(kin, P)
+        dd = jax.jvp(kin, (P,), (Pdot,))[1]
+        forces, internal_rate = self._element_forces(d, dd, internal, geo)
+        # flange safety spring on the wheelset shift relative to the rails (pose-space y)
+        cs = p.contact
+        f_flange = cs.flange_stiffness * dead_band(aux["y_rel"], cs.flange_clearance, p.smoothing.clearance)
+        (W_el,) = kin_vjp(forces)
+        W_nc = -W_el                                                  # non-contact pose forces
+        W_nc = W_nc.at[:nw, 1].add(-f_flange)
+        # curve pseudo-forces (centripetal, yaw rate change) in the moving frame
+        tr0 = aux["track_c"]
+        x_all = jnp.concatenate([p.wheelset_positions(), p.bogie_positions, jnp.zeros((1,), x.dtype)])
+        kap_b = tr0["curvature"] + tr0["curvature_ds"] * x_all
+        inert = geo["inertia"]
+        W_nc = W_nc.at[:, 1].add(-inert[:, 1] * V ** 2 * kap_b)
+        W_nc = W_nc.at[:, 5].add(-inert[:, 5] * V ** 2 * tr0["curvature_ds"])
+        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, t)
+        W = W_nc.at[:nw].add(wrench)
+        # map pose-space forces to the coordinates (constraint included)
+        (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, jnp.zeros_like(s)), q)(W)
+        mass = inert[bi, pi]
+        qdd = Qgen / mass
+        rates = [qd, qdd, internal_rate]
+        if self.speed_state:
+            m_eff = p.total_mass + jnp.sum(p.wheelset.spin_inertia / ((aux["r0l"] + aux["r0r"]) / 2) ** 2)
+            vdot = jnp.sum(wr.Fx) / m_eff
+            rates.append(jnp.stack([vdot, V]))
+        return dict(xdot=jnp.concatenate(rates), wr=wr, P=P, Pdot=Pdot, qdd=qdd, V=V, s=s, aux=aux,
+                    forces=forces, d=d, geo=geo)
+
+    def rhs(self, t: ArrayLike, x: Float[Array, " n"], args: RunInputs) -> Float[Array, " n"]:
+        """dx/dt at time t [s] for state x (see `layout`) under running conditions ``args``."""
+        return self._evaluate(t, x, args)["xdot"]
+
+    def wheel_rail(self, t: ArrayLike, x: Array, args: RunInputs) -> WheelRailState:
+        """Wheel/rail forces, creepages and contact positions at (t, x)."""
+        return self._evaluate(t, x, args)["wr"]
+
+    # ================================================================ outputs
+    def signals(self, t: ArrayLike, x: Array, args: RunInputs) -> dict[str, Array]:
+        """Named output signals at (t, x) (SI units), for `jaxrail.simulate` and metrics.
+
+        * ``carbody_{front,middle,rear}_{ay,az}``: carbody floor accelerations [m/s^2] above
+          the front bogie centre, the carbody centre and the rear bogie centre, at
+          ``floor_height``, in the track-tangent frame (lateral includes V^2 kappa, no gravity).
+        * ``frame{j}_ay_axle{k}``: bogie-frame lateral acceleration above the left axlebox of
+          axle k (GB/T 5599 measuring point).
+        * ``wheel{i}_{left,right}_{Y,Q}`` [N], ``wheelset{i}_sum_Y`` [N], ``wheelset{i}_y``
+          (relative to the rails) [m], ``wheel{i}_{left,right}_{contact_y,wear_number}``.
+        """
+        ev = self._evaluate(t, x, args)
+        p = self.params
+        P, qdd, wr = ev["P"], ev["qdd"], ev["wr"]
+        bi, pi = self._q_index()
+        n_bodies = P.shape[0]
+        A = jnp.zeros((n_bodies, 6), x.dtype).at[bi, pi].add(qdd)
+        cg = ev["geo"]["cg"]
+        kap = ev["aux"]["track_c"]["curvature"]
+        V = ev["V"]
+        out: dict[str, Array] = {}
+        c = n_bodies - 1
+        xb = p.bogie_positions
+        for name, xp in (("front", xb[0]), ("middle", jnp.zeros((), x.dtype)), ("rear", xb[-1])):
+            dz = self.floor_height - cg[c, 2]
+            out[f"carbody_{name}_ay"] = A[c, 1] + A[c, 5] * xp - A[c, 3] * dz + V ** 2 * kap
+            out[f"carbody_{name}_az"] = A[c, 2] - A[c, 4] * xp
+        nw = self.n_wheelsets
+        na = p.n_axles_per_bogie
+        for j in range(self.n_bogies):
+            f = nw + j
+            for k in range(na):
+                dx = p.axle_positions[k]
+                dz = p.primary.height - cg[f, 2]
+                out[f"frame{j}_ay_axle{k}"] = A[f, 1] + A[f, 5] * dx - A[f, 3] * dz + V ** 2 * kap
+        for i in range(nw):
+            for si, sname in enumerate(("left", "right")):
+                out[f"wheel{i}_{sname}_Y"] = wr.Y[i, si]
+                out[f"wheel{i}_{sname}_Q"] = wr.Q[i, si]
+                out[f"wheel{i}_{sname}_contact_y"] = wr.wheel_contact[i, si]
+                out[f"wheel{i}_{sname}_wear_number"] = wr.wear_number[i, si]
+            out[f"wheelset{i}_sum_Y"] = wr.Y[i, 0] + wr.Y[i, 1]
+            out[f"wheelset{i}_y"] = wr.y_rel[i]
+        out["speed"] = V
+        out["distance"] = ev["s"]
+        return out
+
+    def energy(self, x: Array, args: RunInputs | None = None) -> Array:
+        """Mechanical energy [J]: kinetic + elastic (incl. preloads) + gravity + Maxwell springs.
+
+        Relative to the nominal state.  Exact for the conservative part of the model: with
+        creep and damping removed it is constant along trajectories (straight, ideal track)."""
+        p = self.params
+        q, qd, internal = self._split(x)
+        geo = self._geometry()
+        bi, pi = self._q_index()
+        s = jnp.zeros((), x.dtype)
+        P, aux = self._poses(q, s, args)
+        P0, _ = self._poses(jnp.zeros_like(q), s, args)
+        d = self._kinematics(P, geo)
+        sm = p.smoothing
+        pr, se = p.primary, p.secondary
+        fac = p.primary_factor.reshape(-1)
+        k_p = jnp.stack([pr.kx, pr.ky, pr.kz])
+        e = jnp.sum(0.5 * fac[:, None] * k_p * d["prim"] ** 2) + jnp.sum(geo["preload_prim"] * d["prim"][:, 2])
+        e += jnp.sum(fac * pr.clearance_stiffness * dead_band_potential(d["prim"][:, 1], pr.lateral_clearance,
+                                                                        sm.clearance))
+        k_s = jnp.stack([se.kx, se.ky, se.kz])
+        e += jnp.sum(0.5 * k_s * d["sec"] ** 2) + jnp.sum(geo["preload_sec"] * d["sec"][:, 2])
+        bs = se.bump_stop
+        e += jnp.sum(progressive_stop_potential(d["lat"], bs.clearance, bs.deflections, bs.forces, sm.clearance))
+        e += jnp.sum(0.5 * se.bending_stiffness * d["rel_yaw"] ** 2 + 0.5 * se.antiroll_stiffness * d["rel_roll"] ** 2)
+        e += jnp.sum(geo["inertia"][:, 0] * p.gravity * (P[:, 2] - P0[:, 2]))
+        cs = p.contact
+        e += jnp.sum(cs.flange_stiffness * dead_band_potential(aux["y_rel"], cs.flange_clearance, sm.clearance))
+        n_yd = self.n_yaw_dampers
+        if p.yaw_damper is not None:
+            F = internal[:n_yd] * _KN
+            e += jnp.sum(p.yaw_damper_factor.reshape(-1) * 0.5 * F ** 2 / p.yaw_damper.damper.series_stiffness)
+        if se.lateral_damper_maxwell:
+            F = internal[n_yd:n_yd + self.n_bogies] * _KN
+            e += jnp.sum(p.lateral_damper_factor * 0.5 * F ** 2 / se.lateral_damper.series_stiffness)
+        mass = geo["inertia"][bi, pi]
+        e += 0.5 * jnp.sum(mass * qd ** 2)
+        return e
