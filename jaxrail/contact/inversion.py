@@ -71,13 +71,17 @@ class InversionResult(NamedTuple):
         history: RMS error after each LM iteration (index 0: the start),
             shape (iterations + 1,) (or (batch, iterations + 1)).
         converged: ``rms < tolerance``.
-        start_index: index of the chosen start in the candidate list.
+        start_index: index of the chosen start in the candidate list (the
+            target's index with ``construct=True``).
         start_rms: RMS error of the chosen start (before optimisation).
         evaluations: conicity-function evaluations per target (start scan excluded).
         seconds: wall time of the whole call (compilation included).
         geometry_kwargs: the `geometry` settings used (``wheel_zone`` made
             explicit); ``equivalent_conicity(geometry(profile, rail,
             **geometry_kwargs), amplitudes)`` reproduces ``conicity``.
+        start: the start wheel(s) of the LM stage (the constructed treads with
+            ``construct=True``); ``profile == perturb(start, control_points, zone)``.
+        zone: the `perturb` zone [m] of the control points.
     """
 
     profile: Profile
@@ -91,6 +95,8 @@ class InversionResult(NamedTuple):
     evaluations: int
     seconds: float
     geometry_kwargs: dict
+    start: Profile
+    zone: tuple
 
 
 def seed001_targets(c3: float = 0.4, small: float = 0.25, large: float = 0.12) -> dict[str, np.ndarray]:
@@ -142,21 +148,208 @@ def _basis(y: np.ndarray, zone, k: int) -> np.ndarray:
     return np.stack([np.asarray(perturbation(jnp.asarray(y), eye[j], zone)) for j in range(k)], axis=1)
 
 
+# ----------------------------------------------------------------- direct construction
+def _np_spline(x: np.ndarray, v: np.ndarray):
+    """(x, v, m) of the natural cubic spline through (x, v) (NumPy arrays; same formulas as jaxrail._spline)."""
+    from jaxrail._spline import natural_second_derivatives
+
+    x, v = np.asarray(x, np.float64), np.asarray(v, np.float64)
+    return x, v, np.asarray(natural_second_derivatives(jnp.asarray(x), jnp.asarray(v)))
+
+
+def _np_eval(sp, q):
+    """Value and slope of a `_np_spline` at q (linear extrapolation outside the knots)."""
+    x, v, m = sp
+    q = np.asarray(q, np.float64)
+    qc = np.clip(q, x[0], x[-1])
+    i = np.clip(np.searchsorted(x, qc, side="right") - 1, 0, x.size - 2)
+    h = x[i + 1] - x[i]
+    t = (qc - x[i]) / h
+    u = 1.0 - t
+    val = u * v[i] + t * v[i + 1] + h * h / 6.0 * ((u**3 - u) * m[i] + (t**3 - t) * m[i + 1])
+    d1 = (v[i + 1] - v[i]) / h + h / 6.0 * (-(3.0 * u * u - 1.0) * m[i] + (3.0 * t * t - 1.0) * m[i + 1])
+    return val + d1 * (q - qc), d1
+
+
+def _rail_frame(rail: Profile, gkw: dict):
+    """Canted rail spline (NumPy), rail origin ``yr`` and wheel origin ``Yw`` as `geometry` places them."""
+    from jaxrail.contact.geometry import _Pts, _gauge_point, _prepare_rail, _trim_rail
+
+    cant = gkw.get("cant", 1.0 / 40.0)
+    depth = gkw.get("gauge_depth", 0.014)
+    rail_origin = gkw.get("rail_origin")
+    rt = _trim_rail(rail, cant, depth, "rail", rail_origin is None)
+    spl, _ = _prepare_rail(_Pts(rt.y, rt.z), jnp.asarray(cant, float), jnp.asarray(rt.cant_included, float))
+    if rail_origin is None:
+        yr = 0.5 * float(gkw.get("gauge", 1.435)) - float(_gauge_point(spl, depth))
+    else:
+        yr = float(rail_origin)
+    yw = 0.5 * float(gkw.get("flange_back", 1.360)) + float(gkw.get("tape_offset", 0.070))
+    return (np.asarray(spl.x), np.asarray(spl.y), np.asarray(spl.m)), yr, yw
+
+
+def _construct_flange_side(wheel: Profile, rail_frame, r0: float, s0: float, y_nodes: np.ndarray,
+                           g: np.ndarray, roll: np.ndarray, *, n_steps: int, min_slope: float) -> np.ndarray:
+    """Wheel heights whose left-wheel contact gives the radius increase ``g(y)`` for y >= 0.
+
+    Left wheel, wheelset shifted by y >= 0 toward its flange, with the roll
+    ``roll(y)`` of the previous table.  The contact point s(y) on the wheel
+    obeys the tangency condition (wheel slope in the track frame = rail slope
+    at the rail point u below it) and the radius condition
+    ``z_w(s(y)) = z_w(s0) - g(y)``; differentiating the latter,
+
+        ds/dy = -g'(y) / z_w'(s),   z_w'(s) = tan(atan(z_r'(u)) - φ(y)),
+        u = y + (Yw + s) cos φ - (z_w - r0) sin φ - y_r,
+
+    integrated by RK4 from s(0) = s0 (the start's contact at y = 0).  The
+    curve (s(y), z_w(s0) - g(y)) replaces the wheel between s(y_end) and s0;
+    flange-ward of s(y_end) the start's flange is kept, shifted vertically to
+    join it.  g' is floored at ``min_slope`` so that s(y) is monotone.
+    """
+    rail_sp, yr, yw = rail_frame
+    gs = _np_spline(y_nodes, g)
+    ps = _np_spline(y_nodes, roll)
+    wy, wz = np.asarray(wheel.y, np.float64), np.asarray(wheel.z, np.float64)
+    ws = _np_spline(wy, wz)
+    z0 = float(_np_eval(ws, s0)[0])
+
+    def rhs(y, s):
+        gv, gp = _np_eval(gs, y)
+        ph = _np_eval(ps, y)[0]
+        u = y + (yw + s) * np.cos(ph) - (z0 - gv - r0) * np.sin(ph) - yr
+        slope = np.tan(np.arctan(_np_eval(rail_sp, u)[1]) - ph)
+        return -max(float(gp), min_slope) / max(float(slope), 1e-3)
+
+    y_end = float(y_nodes[-1])
+    h = y_end / n_steps
+    ys = np.linspace(0.0, y_end, n_steps + 1)
+    s = np.empty(n_steps + 1)
+    s[0] = s0
+    for i in range(n_steps):
+        y, si = ys[i], s[i]
+        k1 = rhs(y, si)
+        k2 = rhs(y + 0.5 * h, si + 0.5 * h * k1)
+        k3 = rhs(y + 0.5 * h, si + 0.5 * h * k2)
+        k4 = rhs(y + h, si + h * k3)
+        s[i + 1] = si + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    zc = z0 - _np_eval(gs, ys)[0]
+    s_inc, z_inc = s[::-1], zc[::-1]                    # increasing s (flange side first)
+    out = wz.copy()
+    inside = (wy >= s_inc[0]) & (wy <= s0)
+    out[inside] = np.interp(wy[inside], s_inc, z_inc)
+    below = wy < s_inc[0]
+    out[below] = wz[below] + (z_inc[0] - float(_np_eval(ws, s_inc[0])[0]))
+    return out
+
+
+def construct_tread(
+    target: ArrayLike,
+    start: Profile | None = None,
+    rail: Profile | None = None,
+    *,
+    amplitudes: ArrayLike = SEED001_AMPLITUDES,
+    iterations: int = 3,
+    geometry_kwargs: dict | None = None,
+    conicity_kwargs: dict | None = None,
+    n_steps: int = 2000,
+    min_slope: float = 0.02,
+) -> tuple[Profile, float, Array]:
+    """Build a tread directly from a target conicity function (no optimiser).
+
+    1. ``Δr_target(y)`` = `ContactTable.from_conicity_function` of the target on
+       the table grid (EN 15302 conicity of that Δr matches the target to ~1e-4).
+    2. Only the odd part of r_left(y) is fixed by Δr; the even part is chosen so
+       that the field side (y < 0 for the left wheel) keeps the start's tread:
+       ``r_left(y) = Δr_target(y) + r_right_start(y)`` for y >= 0.
+    3. The flange side of the tread (from the start's tape contact point to the
+       flange root) is rebuilt so that its left-wheel contact reproduces that
+       r_left(y) exactly on the given rail, with the start's wheelset roll
+       (`_construct_flange_side`; a conformal, hollow-worn-like tread results).
+    4. ``iterations - 1`` fixed-point corrections ``Δr_design += Δr_target -
+       Δr_actual`` (|y| <= largest amplitude + 0.5 mm), each with the roll and
+       field-side radii of the latest table; the iterate with the lowest
+       seed 001 RMS is returned.
+
+    Args:
+        target: λ at ``amplitudes``, shape (m,).
+        start: wheel whose flange and field-side tread are kept (default `s1002()`).
+        rail: rail (default `uic60()`).
+        amplitudes: amplitudes [m] of ``target``.
+        iterations: construction passes (>= 1).
+        geometry_kwargs: `geometry` settings (default ``n=121, y_max=0.008``); must
+            give an odd ``n`` (a node at y = 0).
+        conicity_kwargs: passed to `equivalent_conicity`.
+        n_steps: RK4 steps of the contact-path ODE over [0, y_max].
+        min_slope: floor of dr_left/dy in the construction (keeps s(y) monotone).
+
+    Returns:
+        ``(profile, rms, conicity)`` of the best pass (same ``y`` points as ``start``).
+    """
+    from jaxrail.contact.table import ContactTable
+
+    if start is None:
+        from jaxrail.contact.standard_profiles import s1002
+
+        start = s1002()
+    if rail is None:
+        from jaxrail.contact.standard_profiles import uic60
+
+        rail = uic60()
+    gkw = dict(DEFAULT_GEOMETRY)
+    gkw.update(geometry_kwargs or {})
+    if gkw["n"] % 2 != 1:
+        raise ValueError("construct_tread: geometry_kwargs['n'] must be odd (a table node at y = 0)")
+    if iterations < 1:
+        raise ValueError("construct_tread: iterations must be >= 1")
+    ckw = dict(conicity_kwargs or {})
+    tgt = np.asarray(target, np.float64)
+    amps = jnp.asarray(amplitudes, jnp.result_type(float))
+    if tgt.shape != amps.shape:
+        raise ValueError(f"construct_tread: target has shape {tgt.shape}, amplitudes {amps.shape}")
+    frame = _rail_frame(rail, gkw)
+    ref = ContactTable.from_conicity_function(amps, jnp.asarray(tgt), y_max=gkw["y_max"], n=gkw["n"])
+    y = np.asarray(ref.y)
+    dr_tgt = np.asarray(ref.delta_r)
+    i0 = gkw["n"] // 2
+    pos = y >= -1e-15
+    near = np.abs(y) <= float(np.max(np.asarray(amps))) + 5e-4
+    r0 = float(np.asarray(gkw.get("r0", 0.460)))
+    table = geometry(start, rail, **gkw)
+    dr_des = dr_tgt.copy()
+    best = (np.inf, start, None)
+    for _ in range(iterations):
+        r_right = np.asarray(table.r_right)[pos]
+        g = dr_des[pos] + r_right - r_right[0]
+        s0 = float(np.asarray(table.wheel_contact_left)[i0])
+        z = _construct_flange_side(start, frame, r0, s0, y[pos], g, np.asarray(table.roll)[pos],
+                                   n_steps=n_steps, min_slope=min_slope)
+        prof = start.replace(z=jnp.asarray(z, start.z.dtype), name=f"{start.name} constructed")
+        table = geometry(prof, rail, **gkw)
+        lam = np.asarray(equivalent_conicity(table, amps, **ckw))
+        rms = float(np.sqrt(np.mean((lam - tgt) ** 2)))
+        if np.isfinite(rms) and rms < best[0]:
+            best = (rms, prof, jnp.asarray(lam))
+        dr_des = dr_des + np.where(near, dr_tgt - np.asarray(table.delta_r), 0.0)
+    return best[1], best[0], best[2]
+
+
 def invert_tread(
     target: ArrayLike,
     start: Profile | Sequence[Profile] | None = None,
     rail: Profile | None = None,
     *,
     amplitudes: ArrayLike = SEED001_AMPLITUDES,
-    zone: tuple[float, float] = (-0.020, 0.030),
-    n_control: int = 6,
+    construct: bool = True,
+    construct_iterations: int = 3,
+    zone: tuple[float, float] | None = None,
+    n_control: int | None = None,
     max_iter: int = 40,
     tolerance: float = 0.005,
     stop_at: float | None = None,
     jacobian: str = "fd",
-    fd_step: float = 0.02,
-    max_step: float = 0.3,
-    bound: float = 2.0,
+    fd_step: float | None = None,
+    max_step: float | None = None,
+    bound: float | None = None,
     geometry_kwargs: dict | None = None,
     conicity_kwargs: dict | None = None,
     verbose: bool = False,
@@ -166,37 +359,67 @@ def invert_tread(
     Args:
         target: λ at ``amplitudes``, shape (m,), or (batch, m) for several targets
             optimised together (one compiled, batched evaluation).
-        start: start wheel `Profile`, or a sequence of candidates on the same
-            ``y`` points (each target starts from the one with the lowest
-            RMS); default `default_starts()` (S1002 and hollow-worn S1002).
+        start: start wheel `Profile`, or (``construct=False`` only) a sequence
+            of candidates on the same ``y`` points (each target starts from
+            the one with the lowest RMS).  Default: `s1002()` with
+            ``construct=True``, `default_starts()` (S1002 and hollow-worn
+            S1002) with ``construct=False``.
         rail: rail profile (default `uic60()`).
         amplitudes: amplitudes [m] of the target values (seed 001 default).
-        zone: lateral tread zone of the wheel [m] that is modified (`perturb`).
+        construct: build each target's start by `construct_tread` from the
+            start wheel (default; the flange side of the tread is rebuilt from
+            the target's Δr), then polish by LM.  ``False``: the older path,
+            LM from the best of the candidate starts.
+        construct_iterations: passes of `construct_tread`.
+        zone: lateral tread zone of the wheel [m] that LM modifies (`perturb`);
+            default (-0.040, 0.0) with ``construct`` (the rebuilt flange side),
+            else (-0.020, 0.030).
         n_control: number of equally spaced control points in the zone
-            (seed 001 uses six).
+            (default 8 with ``construct``, else 6 as seed 001).
         max_iter: Levenberg–Marquardt iterations at most.
         tolerance: RMS error below which ``converged`` is set (0.005 as seed 001's task).
         stop_at: stop once every target's RMS is below this (default ``tolerance / 2``).
         jacobian: ``"fd"`` (forward differences, default; see module doc) or
             ``"forward"`` (`jax.jacfwd` through the implicit contact derivative).
-        fd_step: difference step [mm] of the control points.
-        max_step: largest change of a control point per iteration [mm].
-        bound: control points are kept within ±``bound`` [mm].
+        fd_step: difference step [mm] of the control points (default 0.005
+            with ``construct``, else 0.02).
+        max_step: largest change of a control point per iteration [mm]
+            (default 0.05 with ``construct``, else 0.3).
+        bound: control points are kept within ±``bound`` [mm] (default 0.5
+            with ``construct``, else 2).
         geometry_kwargs: passed to `geometry` (default ``n=121, y_max=0.008``;
             the rail placement defaults: gauge 1.435, cant 1/40).
         conicity_kwargs: passed to `equivalent_conicity`.
         verbose: print the RMS per iteration.
 
     Returns:
-        `InversionResult`; ``profile`` is ``perturb(start_j, control_points, zone)``
-        of the chosen start ``start_j``.
+        `InversionResult`; ``profile`` is ``perturb(result.start, control_points, zone)``.
     """
     t_start = time.perf_counter()
     if rail is None:
         from jaxrail.contact.standard_profiles import uic60
 
         rail = uic60()
-    starts = default_starts() if start is None else ([start] if isinstance(start, Profile) else list(start))
+    if jacobian not in ("fd", "forward"):
+        raise ValueError(f"invert_tread: jacobian must be 'fd' or 'forward', got {jacobian!r}")
+    if construct:
+        if start is not None and not isinstance(start, Profile):
+            raise ValueError("invert_tread: construct=True needs one start Profile (or None)")
+        if start is None:
+            from jaxrail.contact.standard_profiles import s1002
+
+            start = s1002()
+        if start.kind != "wheel":
+            raise ValueError("invert_tread: start profiles must be wheel profiles")
+    zone = ((-0.040, 0.0) if construct else (-0.020, 0.030)) if zone is None else zone
+    n_control = (8 if construct else 6) if n_control is None else n_control
+    fd_step = (0.005 if construct else 0.02) if fd_step is None else fd_step
+    max_step = (0.05 if construct else 0.3) if max_step is None else max_step
+    bound = (0.5 if construct else 2.0) if bound is None else bound
+    if construct:
+        starts = [start]
+    else:
+        starts = default_starts() if start is None else ([start] if isinstance(start, Profile) else list(start))
     if not starts:
         raise ValueError("invert_tread: empty list of start profiles")
     for s in starts:
@@ -204,8 +427,6 @@ def invert_tread(
             raise ValueError("invert_tread: start profiles must be wheel profiles")
         if s.y.shape != starts[0].y.shape or not np.array_equal(np.asarray(s.y), np.asarray(starts[0].y)):
             raise ValueError("invert_tread: all start candidates must share the same y points")
-    if jacobian not in ("fd", "forward"):
-        raise ValueError(f"invert_tread: jacobian must be 'fd' or 'forward', got {jacobian!r}")
     dtype = jnp.result_type(float)
     tgt = np.asarray(target, dtype=np.float64)
     single = tgt.ndim == 1
@@ -249,10 +470,20 @@ def invert_tread(
         return np.concatenate(out)
 
     # ---- start selection
+    if construct:
+        # one constructed start per target (same y points as the start wheel)
+        built = [construct_tread(tgt[t], template, rail, amplitudes=amps, iterations=construct_iterations,
+                                 geometry_kwargs=gkw, conicity_kwargs=ckw)[0] for t in range(n_t)]
+        z_starts = np.stack([np.asarray(b.z) for b in built])
+        idx = np.arange(n_t)
+        start_names = [b.name for b in built]
+    else:
+        start_names = [s_.name for s_ in starts]
     lam_starts = evaluate(z_starts)
     rms_starts = np.sqrt(np.mean((lam_starts[None, :, :] - tgt[:, None, :]) ** 2, axis=-1))
     rms_starts = np.where(np.isfinite(rms_starts), rms_starts, np.inf)
-    idx = np.argmin(rms_starts, axis=1)
+    if not construct:
+        idx = np.argmin(rms_starts, axis=1)
     z0 = z_starts[idx]                                 # (n_t, npts)
     evals = 0
 
@@ -312,14 +543,17 @@ def invert_tread(
     lam = evaluate(np.asarray(prof_z))
     err = np.sqrt(np.mean((lam - tgt) ** 2, axis=-1))
     history = np.stack(hist, axis=-1)                   # (n_t, iterations + 1)
-    names = [f"{starts[i].name} inverted" for i in idx]
+    names = [f"{start_names[i]} inverted" for i in idx]
+    zone_used = (float(zone[0]), float(zone[1]))
     if single:
         prof = template.replace(z=prof_z[0], name=names[0])
+        st = template.replace(z=jnp.asarray(z0[0], dtype), name=start_names[idx[0]])
         return InversionResult(prof, cp[0], jnp.asarray(lam[0]), jnp.asarray(err[0]), jnp.asarray(history[0]),
                                jnp.asarray(err[0] < tolerance), jnp.asarray(idx[0]), jnp.asarray(rms_starts[0, idx[0]]),
-                               evals, time.perf_counter() - t_start, gkw)
+                               evals, time.perf_counter() - t_start, gkw, st, zone_used)
     prof = template.replace(z=prof_z, name="inverted treads")
+    st = template.replace(z=jnp.asarray(z0, dtype), name="inversion starts")
     return InversionResult(prof, cp, jnp.asarray(lam), jnp.asarray(err), jnp.asarray(history),
                            jnp.asarray(err < tolerance), jnp.asarray(idx),
                            jnp.asarray(rms_starts[np.arange(n_t), idx]), evals, time.perf_counter() - t_start,
-                           gkw)
+                           gkw, st, zone_used)
