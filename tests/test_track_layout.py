@@ -150,3 +150,36 @@ def test_linear_speed_seed001():
         args = {"v0": 700 / 3.6, "acceleration": -5.56, "v_min": 100 / 3.6} | kw
         with pytest.raises(ValueError, match=name):
             T.LinearSpeed(**args)
+
+
+# ----------------------------------------------------------------------------- seed presets
+def test_seed_presets():
+    sc = T.seed000_curve()
+    h = float(T.angle_to_cant(-sc.track.roll_body))
+    np.testing.assert_allclose(h, 1.5 * (350 / 3.6) ** 2 / (9.81 * 5000.0) - 0.110, rtol=1e-12)   # 179.1 mm
+    np.testing.assert_allclose(h, 0.17906, atol=1e-5)
+    np.testing.assert_allclose(float(T.cant_deficiency(5000.0, h, sc.speed.v)), 0.110, rtol=1e-12)
+    sc4 = T.seed004_curve()
+    mid = sc4.track.start + sc4.track.transition + 0.5 * sc4.track.length
+    st = sc4.track(mid)
+    np.testing.assert_allclose(float(st.curvature), 1 / 300.0, rtol=1e-13)
+    np.testing.assert_allclose(float(T.track_plane_acceleration(st.curvature, st.roll, sc4.speed.v)), 0.4427881,
+                               rtol=1e-6)
+    os_ = T.seed003_scenarios()
+    assert list(os_) == ["OS1", "OS2", "OS3", "OS4", "OS5"]
+    for name, (radius, v_kmh, cant_mm) in T.SEED003_TABLE.items():
+        tr, v = os_[name].track, os_[name].speed.v
+        np.testing.assert_allclose(float(v), v_kmh / 3.6, rtol=1e-14)
+        if radius is None:
+            assert float(tr.curvature_body) == 0.0
+            continue
+        np.testing.assert_allclose(float(tr.curvature_body), -1 / radius, rtol=1e-13)    # right-hand curves
+        np.testing.assert_allclose(float(tr.cant(tr.start + tr.transition + tr.smoothing + 1.0)), cant_mm / 1e3, rtol=1e-12)
+        np.testing.assert_allclose(float(tr.start), 300.0)
+        np.testing.assert_allclose(float(tr.transition), 200.0)
+        aq = float(T.quasi_static_acceleration(radius, cant_mm / 1e3, v))
+        assert 0.98 <= aq <= 1.03, (name, aq)          # seed: a_y,lim = 0.98 m/s^2 (speeds rounded)
+    p = T.seed001_decreasing_speed()
+    np.testing.assert_allclose(float(p.speed(1.0)), 700 / 3.6 - 5.56, rtol=1e-14)
+    irr = T.seed001_decreasing_speed_irregularity(0)
+    np.testing.assert_allclose(float(irr.s[-1] - irr.s[0]), 2 * 700 / 3.6, atol=0.5)
