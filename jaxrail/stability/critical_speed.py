@@ -205,9 +205,8 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
         return jnp.where(ok, phi, b), jnp.where(ok, w, b)
 
     phi0, _ = inverse_vectors(As[k], lamR)
-    c = phi0  # cᴴ φ0 = 1 (unit norm)
 
-    def F_and_J(phi, om, v):
+    def F_and_J(phi, om, v, c):   # c: normalisation vector, cᴴφ = 1
         A, dA = A_dA(v)
         M = A.astype(cdtype) - om * rot * eye
         r1 = M @ phi
@@ -226,8 +225,8 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
         return F, J
 
     def newton_body(carry):
-        phi, om, v, it, done, ok = carry
-        F, J = F_and_J(phi, om, v)
+        phi, om, v, it, done, ok, c = carry
+        F, J = F_and_J(phi, om, v, c)
         dz = jnp.linalg.solve(J, -F)
         good = jnp.all(jnp.isfinite(dz))
         dz = jnp.where(good, dz, 0.0)
@@ -236,21 +235,44 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
         dv = jnp.clip(dz[-1], -(vR - vL), (vR - vL))
         phi_n, om_n, v_n = phi + dphi, om + dz[-2], jnp.clip(v + dv, 0.5 * vL, 2.0 * vR)
         conv = good & (jnp.abs(dz[-1]) <= tol * jnp.abs(v_n)) & (jnp.abs(dz[-2]) <= 1e3 * tol * jnp.abs(om_n) + 1e-300)
-        return phi_n, om_n, v_n, it + 1, conv | ~good, good
+        return phi_n, om_n, v_n, it + 1, conv | ~good, good, c
 
     def newton_cond(carry):
         return (carry[3] < newton_steps) & ~carry[4]
 
-    om0 = jnp.abs(jnp.imag(lamR))
-    init = (phi0.astype(cdtype), om0, vR, jnp.zeros((), jnp.int32), ~any_unstable | (first == 0), jnp.array(True))
-    phi_N, om_N, v_N, it_N, done_N, good_N = jax.lax.while_loop(newton_cond, newton_body, init)
+    def newton(phi_s, lam_s, v_s, skip):
+        init = (phi_s.astype(cdtype), jnp.abs(jnp.imag(lam_s)), v_s, jnp.zeros((), jnp.int32), skip,
+                jnp.array(True), phi_s.astype(cdtype))
+        phi_N, om_N, v_N, it_N, done_N, good_N, _ = jax.lax.while_loop(newton_cond, newton_body, init)
+        m_at, lam_at = margin(A_of(v_N))
+        slack = 1e-9 * vR
+        ok = (done_N & good_N & (v_N >= vL - slack) & (v_N <= vR + slack) & (jnp.abs(m_at) <= 1e-6)
+              & (om_N > 0))
+        return om_N, v_N, it_N, ok, m_at, lam_at
 
-    # ---- 3. acceptance test
-    m_at, lam_at = margin(A_of(v_N))
-    slack = 1e-9 * vR
-    newton_ok = (done_N & good_N & (it_N < newton_steps + 1) & (v_N >= vL - slack) & (v_N <= vR + slack)
-                 & (jnp.abs(m_at) <= 1e-6) & (om_N > 0))
-    need_fb = any_unstable & (first > 0) & finite & ~newton_ok
+    # ---- 3. Newton, accepted when converged inside [vL, vR] and least damped there; when
+    # another mode is less damped at the converged speed (near-degenerate bogie modes),
+    # restart once from that mode.
+    searching = any_unstable & (first > 0) & finite
+
+    def pass_cond(carry):
+        return jnp.any(carry[0] < 2) & jnp.any(carry[-1])
+
+    def pass_body(carry):
+        npass, phi_s, lam_s, v_s, om_N, v_N, it_N, ok, active = carry
+        om_n, v_n, it_n, ok_n, m_at, lam_at = newton(phi_s, lam_s, v_s, ~active)
+        again = active & ~ok_n & (m_at < 0) & (v_n >= vL) & (v_n <= vR) & (npass < 1)
+        phi_r, _ = inverse_vectors(A_of(v_n), lam_at)
+        upd = active
+        return (npass + 1, jnp.where(again, phi_r, phi_s), jnp.where(again, lam_at, lam_s),
+                jnp.where(again, v_n, v_s), jnp.where(upd, om_n, om_N), jnp.where(upd, v_n, v_N),
+                it_N + jnp.where(active, it_n, 0), jnp.where(upd, ok_n, ok), again)
+
+    carry0 = (jnp.zeros((), jnp.int32), phi0.astype(cdtype), lamR, vR, jnp.abs(jnp.imag(lamR)), vR,
+              jnp.zeros((), jnp.int32), jnp.array(False), searching)
+    _, _, _, _, om_N, v_N, it_N, newton_ok, _ = jax.lax.while_loop(pass_cond, pass_body, carry0)
+    newton_ok = newton_ok & searching
+    need_fb = searching & ~newton_ok
 
     # Illinois regula falsi on the margin in [vL, vR]
     def fb_body(carry):

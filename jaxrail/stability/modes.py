@@ -152,7 +152,7 @@ def classify(lam: Complex[Array, " m"], energy: Float[Array, "m c"], amplitude: 
     vert = jnp.asarray(_mask(meta, dof=("z", "theta")), f32)
     Ew, Ef, Ec = energy @ W, energy @ F, energy @ C
     Elat, Evert = energy @ lat, energy @ vert
-    wy = jnp.asarray(_mask(meta, body_kind="wheelset", dof=("y",)))
+    wy = _mask(meta, body_kind="wheelset", dof=("y",))
     cy, cpsi, cphi = (_mask(meta, body_kind="carbody", dof=(d,)) for d in ("y", "psi", "phi"))
     zero = jnp.zeros(amplitude.shape[:-1], f32)
     aw = jnp.max(jnp.where(wy, amplitude, 0.0), axis=-1) if wy.any() else zero
