@@ -253,6 +253,7 @@ def construct_tread(
     conicity_kwargs: dict | None = None,
     n_steps: int = 2000,
     min_slope: float = 0.02,
+    evaluator=None,
 ) -> tuple[Profile, float, Array]:
     """Build a tread directly from a target conicity function (no optimiser).
 
@@ -281,12 +282,14 @@ def construct_tread(
         conicity_kwargs: passed to `equivalent_conicity`.
         n_steps: RK4 steps of the contact-path ODE over [0, y_max].
         min_slope: floor of dr_left/dy in the construction (keeps s(y) monotone).
+        evaluator: optional ``z -> (delta_r, r_right, roll, wheel_contact_left, λ)``
+            (NumPy arrays) replacing the unbatched `geometry` + `equivalent_conicity`
+            calls with the same settings (`invert_tread` passes its compiled,
+            batched evaluator so that only one geometry compilation is needed).
 
     Returns:
         ``(profile, rms, conicity)`` of the best pass (same ``y`` points as ``start``).
     """
-    from jaxrail.contact.table import ContactTable
-
     if start is None:
         from jaxrail.contact.standard_profiles import s1002
 
@@ -297,40 +300,62 @@ def construct_tread(
         rail = uic60()
     gkw = dict(DEFAULT_GEOMETRY)
     gkw.update(geometry_kwargs or {})
-    if gkw["n"] % 2 != 1:
-        raise ValueError("construct_tread: geometry_kwargs['n'] must be odd (a table node at y = 0)")
-    if iterations < 1:
-        raise ValueError("construct_tread: iterations must be >= 1")
     ckw = dict(conicity_kwargs or {})
     tgt = np.asarray(target, np.float64)
     amps = jnp.asarray(amplitudes, jnp.result_type(float))
     if tgt.shape != amps.shape:
         raise ValueError(f"construct_tread: target has shape {tgt.shape}, amplitudes {amps.shape}")
+    if evaluator is None:
+        def evaluator(z):
+            t = geometry(start.replace(z=jnp.asarray(z, start.z.dtype)), rail, **gkw)
+            lam_ = equivalent_conicity(t, amps, **ckw)
+            return tuple(np.asarray(a) for a in (t.delta_r, t.r_right, t.roll, t.wheel_contact_left, lam_))
+
+    def batched(zs):
+        return [np.stack(a) for a in zip(*(evaluator(z) for z in zs))]
+
+    profs, rms, lam = _construct_batch(tgt[None], start, rail, amps, iterations, gkw, batched,
+                                       n_steps=n_steps, min_slope=min_slope)
+    return profs[0], float(rms[0]), jnp.asarray(lam[0])
+
+
+def _construct_batch(tgt: np.ndarray, start: Profile, rail: Profile, amps: Array, iterations: int, gkw: dict,
+                     evaluate_all, *, n_steps: int = 2000, min_slope: float = 0.02):
+    """`construct_tread` for targets ``tgt`` (n_t, m); ``evaluate_all`` maps z (n_t, npts) to the
+    table arrays (delta_r, r_right, roll, wheel_contact_left, λ), each with a leading n_t axis."""
+    from jaxrail.contact.table import ContactTable
+
+    if gkw["n"] % 2 != 1:
+        raise ValueError("construct_tread: geometry_kwargs['n'] must be odd (a table node at y = 0)")
+    if iterations < 1:
+        raise ValueError("construct_tread: iterations must be >= 1")
+    n_t = tgt.shape[0]
     frame = _rail_frame(rail, gkw)
-    ref = ContactTable.from_conicity_function(amps, jnp.asarray(tgt), y_max=gkw["y_max"], n=gkw["n"])
-    y = np.asarray(ref.y)
-    dr_tgt = np.asarray(ref.delta_r)
+    dr_tgt = np.stack([np.asarray(ContactTable.from_conicity_function(
+        amps, jnp.asarray(t), y_max=gkw["y_max"], n=gkw["n"]).delta_r) for t in tgt])
+    y = np.linspace(-gkw["y_max"], gkw["y_max"], gkw["n"])
     i0 = gkw["n"] // 2
     pos = y >= -1e-15
     near = np.abs(y) <= float(np.max(np.asarray(amps))) + 5e-4
     r0 = float(np.asarray(gkw.get("r0", 0.460)))
-    table = geometry(start, rail, **gkw)
+    dr_act, r_right, roll, s_left, _ = evaluate_all(np.repeat(np.asarray(start.z)[None], n_t, axis=0))
     dr_des = dr_tgt.copy()
-    best = (np.inf, start, None)
+    best_rms = np.full(n_t, np.inf)
+    best_z = np.repeat(np.asarray(start.z)[None], n_t, axis=0)
+    best_lam = np.full(tgt.shape, np.nan)
     for _ in range(iterations):
-        r_right = np.asarray(table.r_right)[pos]
-        g = dr_des[pos] + r_right - r_right[0]
-        s0 = float(np.asarray(table.wheel_contact_left)[i0])
-        z = _construct_flange_side(start, frame, r0, s0, y[pos], g, np.asarray(table.roll)[pos],
+        zs = np.stack([
+            _construct_flange_side(start, frame, r0, float(s_left[t, i0]), y[pos],
+                                   dr_des[t, pos] + r_right[t, pos] - r_right[t, i0], roll[t, pos],
                                    n_steps=n_steps, min_slope=min_slope)
-        prof = start.replace(z=jnp.asarray(z, start.z.dtype), name=f"{start.name} constructed")
-        table = geometry(prof, rail, **gkw)
-        lam = np.asarray(equivalent_conicity(table, amps, **ckw))
-        rms = float(np.sqrt(np.mean((lam - tgt) ** 2)))
-        if np.isfinite(rms) and rms < best[0]:
-            best = (rms, prof, jnp.asarray(lam))
-        dr_des = dr_des + np.where(near, dr_tgt - np.asarray(table.delta_r), 0.0)
-    return best[1], best[0], best[2]
+            for t in range(n_t)])
+        dr_act, r_right, roll, s_left, lam = evaluate_all(zs)
+        rms = np.sqrt(np.mean((lam - tgt) ** 2, axis=-1))
+        better = np.isfinite(rms) & (rms < best_rms)
+        best_rms[better], best_z[better], best_lam[better] = rms[better], zs[better], lam[better]
+        dr_des = dr_des + np.where(near, dr_tgt - dr_act, 0.0)
+    profs = [start.replace(z=jnp.asarray(z, start.z.dtype), name=f"{start.name} constructed") for z in best_z]
+    return profs, best_rms, best_lam
 
 
 def invert_tread(
@@ -455,25 +480,32 @@ def invert_tread(
     def lam_of_z(z):
         return equivalent_conicity(geometry(template.replace(z=z), rail, **gkw), amps, **ckw)
 
-    # one compiled batched evaluator of fixed batch size, used for the start scan and the LM
-    batch = n_t * (k + 1)
-    lam_batch = jax.jit(jax.vmap(lam_of_z))
+    def table_of_z(z):
+        t = geometry(template.replace(z=z), rail, **gkw)
+        return t.delta_r, t.r_right, t.roll, t.wheel_contact_left, equivalent_conicity(t, amps, **ckw)
 
-    def evaluate(zs: np.ndarray) -> np.ndarray:
-        out = []
+    # one compiled batched evaluator of fixed batch size, used for the construction, the start
+    # scan and the LM (one geometry compilation in all)
+    batch = n_t * (k + 1)
+    table_batch = jax.jit(jax.vmap(table_of_z))
+
+    def evaluate_all(zs: np.ndarray):
+        outs = []
         for i in range(0, len(zs), batch):
             chunk = zs[i:i + batch]
             pad = batch - len(chunk)
             if pad:
                 chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)])
-            out.append(np.asarray(lam_batch(jnp.asarray(chunk, dtype)))[:batch - pad])
-        return np.concatenate(out)
+            outs.append([np.asarray(a)[:batch - pad] for a in table_batch(jnp.asarray(chunk, dtype))])
+        return [np.concatenate([o[j] for o in outs]) for j in range(5)]
+
+    def evaluate(zs: np.ndarray) -> np.ndarray:
+        return evaluate_all(zs)[4]
 
     # ---- start selection
     if construct:
         # one constructed start per target (same y points as the start wheel)
-        built = [construct_tread(tgt[t], template, rail, amplitudes=amps, iterations=construct_iterations,
-                                 geometry_kwargs=gkw, conicity_kwargs=ckw)[0] for t in range(n_t)]
+        built = _construct_batch(tgt, template, rail, amps, construct_iterations, gkw, evaluate_all)[0]
         z_starts = np.stack([np.asarray(b.z) for b in built])
         idx = np.arange(n_t)
         start_names = [b.name for b in built]
