@@ -309,3 +309,28 @@ def test_precomputed_kalker_coefficients_path():
         o1 = law((1e-3, 5e-4, 0.2), N, A, B, G, NU)
         o2 = law((1e-3, 5e-4, 0.2), N, A, B, G, NU, kalker=C)
         np.testing.assert_allclose([o2.Fx, o2.Fy, o2.Mz], [o1.Fx, o1.Fy, o1.Mz], rtol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["polach", "she"])
+def test_blocked_evaluation_of_large_batches(name):
+    """Broadcast batches >= 2 BLOCK_SIZE are evaluated block-wise (lax.map): same numbers as the
+    per-contact (vmap) evaluation, padding included, and the same derivatives."""
+    from jaxrail.contact.creep import BLOCK_SIZE
+    law = LAWS[name]
+    n = 2 * BLOCK_SIZE + 77
+    rng = np.random.default_rng(5)
+    c = rng.normal(0, 2e-3, (n, 3)) * np.array([1, 1, 50])
+    loads = rng.uniform(2e4, 1.2e5, n)
+    a = rng.uniform(3e-3, 8e-3, n)
+    b = a / rng.uniform(0.05, 20.0, n)  # a/b inside and beyond Kalker's table
+
+    def f(cc, nn, aa, bb):
+        o = law((cc[..., 0], cc[..., 1], cc[..., 2]), nn, aa, bb, G, NU)
+        return jnp.stack([o.Fx, o.Fy, o.Mz, o.dissipation], -1)
+    blocked = jax.jit(f)(c, loads, a, b)
+    single = jax.jit(jax.vmap(f))(c, loads, a, b)
+    np.testing.assert_allclose(blocked, single, rtol=1e-12, atol=1e-9)
+    # derivative w.r.t. a per-contact input through the blocked path
+    gb = jax.jit(jax.grad(lambda nn: jnp.sum(f(c, nn, a, b)[:, 1])))(loads)
+    gs = jax.jit(jax.vmap(jax.grad(lambda cc, nn, aa, bb: f(cc, nn, aa, bb)[1], argnums=1)))(c, loads, a, b)
+    np.testing.assert_allclose(gb, gs, rtol=1e-10, atol=1e-12)

@@ -103,3 +103,32 @@ def test_errors():
         kalker_coefficients(1.0, 0.7)
     with pytest.raises(ValueError, match="scheme"):
         kalker_coefficients(1.0, 0.3, scheme="cubic")
+
+
+@pytest.mark.parametrize("scheme", ["contact", "linear"])
+def test_fast_path_matches_exact(scheme):
+    """method='fast' (quintic Hermite table, default) vs the defining spline: < 1e-10 relative
+    inside the table and beyond it (asymptotic continuation), concrete and traced nu."""
+    g = np.concatenate([np.geomspace(1e-5, 1e5, 2001), np.geomspace(0.099, 10.1, 2001), A_OVER_B])
+    exact = jax.jit(lambda gg, nn: jnp.stack(kalker_coefficients(gg, nn, scheme=scheme, method="exact")))
+    traced = jax.jit(lambda gg, nn: jnp.stack(kalker_coefficients(gg, nn, scheme=scheme)))
+    for nu in (0.0, 0.28, 0.5):
+        ex = exact(g, nu)
+        np.testing.assert_allclose(traced(g, nu), ex, rtol=1e-10)
+        if nu != 0.0:  # concrete nu: the table pre-combined in nu
+            np.testing.assert_allclose(np.stack(kalker_coefficients(g, nu, scheme=scheme)), ex, rtol=1e-10)
+    # derivatives of the fast path: test_gradient_and_vmap (AD vs central differences) and
+    # test_smooth_across_nodes_and_edges (no kinks) run on it, as it is the default
+
+
+def test_fast_path_method_option():
+    with pytest.raises(ValueError, match="method"):
+        kalker_coefficients(1.0, 0.3, method="table")
+    c32 = kalker_coefficients(jnp.float32(2.7), jnp.float32(0.28))
+    assert c32[2].dtype == jnp.float32
+    np.testing.assert_allclose(np.array(c32), np.array(kalker_coefficients(2.7, 0.28, method="exact")), rtol=2e-6)
+    # per-contact nu (a concrete array) takes the traced-nu combination: same numbers
+    nus, gs = np.array([0.28, 0.45]), np.array([1.7, 25.0])
+    per = np.stack(kalker_coefficients(gs, nus))
+    one = np.stack([np.stack(kalker_coefficients(g, n)) for g, n in zip(gs, nus)], -1)
+    np.testing.assert_allclose(per, one, rtol=1e-13)
