@@ -144,11 +144,23 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
         raise ValueError(f"bracket must satisfy 0 < v_lo < v_hi (m/s), got {bracket}")
     if int(n_sweep) < 2:
         raise ValueError(f"n_sweep must be >= 2, got {n_sweep}")
-    idx = state_indices(model, states)
+    idx = tuple(int(i) for i in state_indices(model, states))
+    kinds = None if kinds is None else tuple(kinds if not isinstance(kinds, str) else (kinds,))
+    if kinds is not None:
+        kind_codes(kinds)
+    if tol is None:
+        tol = 1e-11 if jnp.result_type(float) == jnp.float64 else 1e-5
+    return _critical_speed(model, x_eq, threshold=float(threshold), v_lo=v_lo, v_hi=v_hi, n_sweep=int(n_sweep),
+                           idx=idx, kinds=kinds, min_frequency=float(min_frequency),
+                           newton_steps=int(newton_steps), fallback_steps=int(fallback_steps), tol=float(tol))
+
+
+@eqx.filter_jit
+def _critical_speed(model, x_eq, *, threshold, v_lo, v_hi, n_sweep, idx, kinds, min_frequency, newton_steps,
+                    fallback_steps, tol):
+    idx = np.asarray(idx, dtype=int)
     dtype = jnp.result_type(float)
     cdtype = jnp.result_type(dtype, jnp.complex64)
-    if tol is None:
-        tol = 1e-11 if dtype == jnp.float64 else 1e-5
     zt = float(threshold)
     kappa = zt / np.sqrt(1.0 - zt * zt)
     rot = jnp.asarray(-kappa + 1j, cdtype)             # λ = ω·rot on the threshold ray

@@ -4,6 +4,7 @@ the lateral-only sub-system, and equivalent linearisations of clearances (seed 0
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -57,6 +58,12 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
         check_speed(speed)
         args = model.inputs(speed)
     idx = state_indices(model, states)
+    return _linearize(model, args, x_eq, tuple(int(i) for i in idx))
+
+
+@eqx.filter_jit
+def _linearize(model, args, x_eq, idx):
+    idx = np.asarray(idx, dtype=int)
     x0 = _resolve_x_eq(model, args, x_eq)
     t0 = jnp.zeros((), x0.dtype)
     if idx.size == x0.shape[0]:

@@ -69,7 +69,8 @@ def eig(A: Float[Array, "m m"]):
     The tangent of each eigenvalue is wᵢᴴ dA vᵢ (w = rows of V⁻¹), exact for distinct
     eigenvalues; eigenvectors are treated as constants by differentiation.
     """
-    return jnp.linalg.eig(A)
+    lam, V = jnp.linalg.eig(A)
+    return lam, V
 
 
 @eig.defjvp
@@ -281,6 +282,12 @@ def modes(model, speed, x_eq=None, *, args=None, states=None) -> Modes:
     if args is None:
         check_speed(speed)
         args = model.inputs(speed)
+    return _modes(model, args, x_eq, tuple(int(i) for i in idx))
+
+
+@eqx.filter_jit
+def _modes(model, args, x_eq, idx):
+    idx = np.asarray(idx, dtype=int)
     A = linearize(model, args=args, x_eq=x_eq, states=idx)
     lam, V = eig(A)
     meta = _meta(model, idx)

@@ -165,7 +165,6 @@ def root_locus(model, path, *, update: Callable | str | None = None, where: Call
     if update is None and where is None:
         check_speed(path, "path (speeds)")
         speeds = path
-        make = lambda p: model  # noqa: E731
     else:
         if speed is None:
             raise ValueError("root_locus: a parameter path needs speed= [m/s]")
@@ -174,14 +173,26 @@ def root_locus(model, path, *, update: Callable | str | None = None, where: Call
         if isinstance(update, str):
             if update != "conicity":
                 raise ValueError(f"update must be a callable or 'conicity', got {update!r}")
-            make, name = (lambda p: with_conicity(model, p)), "conicity"
-        elif update is not None:
-            make, name = (lambda p: update(model, p)), "parameter"
+            update, name = with_conicity, "conicity"
         else:
-            make, name = (lambda p: eqx.tree_at(where, model, p)), "parameter"
+            name = "parameter"
+    return _root_locus(model, path, speeds, x_eq, update=update, where=where, idx=tuple(int(i) for i in idx),
+                       track=bool(track), name=name)
+
+
+@eqx.filter_jit
+def _root_locus(model, path, speeds, x_eq, *, update, where, idx, track, name):
+    idx = np.asarray(idx, dtype=int)
     meta = _meta(model, idx)
     inertia = coordinate_inertia(model)
     names = tuple(model.layout.names[i] for i in idx)
+
+    def make(p):
+        if update is not None:
+            return update(model, p)
+        if where is not None:
+            return eqx.tree_at(where, model, p)
+        return model
 
     def point(p, v):
         mdl = make(p)

@@ -1,0 +1,77 @@
+"""Seeds-style figures for linear stability (matplotlib, imported lazily).
+
+Axes use the library sign convention ζ = −Re λ/|λ| (positive = damped) unless
+``seed_sign=True`` (seeds 000/004 print Re λ/|λ|).  Speeds on axes in km/h.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxrail.stability.modes import HUNTING_KINDS
+
+__all__ = ["plot_root_locus", "plot_damping_vs_speed"]
+
+
+def _axes(ax):
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(figsize=(6, 4.5))
+    return ax
+
+
+def plot_root_locus(locus, ax=None, *, f_max: float = 15.0, kinds=None, highlight=HUNTING_KINDS,
+                    thresholds=(0.0, 0.05), seed_sign: bool = False, marker_size=(6.0, 60.0), label=None):
+    """ζ (x) against damped frequency f [Hz] (y), one marker per mode and path point, marker
+    size growing with the path parameter (seed 000 Fig. 11, seed 001 Fig. 9, seed 004 Fig. 8).
+
+    Hunting modes (``highlight``) are drawn in colour, the others in grey; dashed lines at
+    the damping thresholds.  Returns the axes."""
+    ax = _axes(ax)
+    z = np.asarray(locus.damping_ratio) * (-1.0 if seed_sign else 1.0)
+    f = np.asarray(locus.frequency)
+    up = np.asarray(locus.upper) & (f > 0) & (f <= f_max)
+    kind = np.asarray(locus.kind)
+    p = np.asarray(locus.parameter)
+    s = marker_size[0] + (marker_size[1] - marker_size[0]) * (p - p.min()) / max(np.ptp(p), 1e-30)
+    S = np.broadcast_to(s[:, None], z.shape)
+    keep = up if kinds is None else up & np.isin(kind, kinds)
+    hl = keep & np.isin(kind, highlight)
+    ax.scatter(z[keep & ~hl], f[keep & ~hl], s=S[keep & ~hl], marker="o", facecolors="none", edgecolors="0.6",
+               linewidths=0.7)
+    for kname, colour in zip(highlight, ("tab:green", "tab:red", "tab:blue")):
+        mk = hl & (kind == kname)
+        if mk.any():
+            ax.scatter(z[mk], f[mk], s=S[mk], marker="o", facecolors="none", edgecolors=colour, linewidths=1.0,
+                       label=kname if label is None else f"{label}: {kname}")
+    for t in thresholds:
+        ax.axvline(-t if seed_sign else t, color="r", ls="--", lw=0.8)
+    ax.set_xlabel("damping ratio " + ("Re λ/|λ|" if seed_sign else "ζ = −Re λ/|λ|"))
+    ax.set_ylabel("damped frequency f [Hz]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    return ax
+
+
+def plot_damping_vs_speed(locus, ax=None, *, kinds=HUNTING_KINDS, f_max: float = 15.0, threshold=0.05, label=None):
+    """ζ of each tracked locus (lines) against speed [km/h]; ``kinds`` selects loci by their
+    most frequent label.  Returns the axes."""
+    ax = _axes(ax)
+    v = np.asarray(locus.speed) * 3.6
+    z = np.asarray(locus.damping_ratio)
+    f = np.asarray(locus.frequency)
+    lk = locus.locus_kind()
+    up = np.asarray(locus.upper).all(axis=0) & (f.max(axis=0) > 0) & (f.min(axis=0) <= f_max)
+    for j in np.nonzero(up & np.isin(lk, kinds))[0]:
+        ax.plot(v, z[:, j], lw=1.0, label=(f"{label}: " if label else "") + str(lk[j]))
+    if threshold is not None:
+        ax.axhline(threshold, color="r", ls="--", lw=0.8)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("speed [km/h]")
+    ax.set_ylabel("damping ratio ζ")
+    ax.grid(True, alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    ax.legend(uniq.values(), uniq.keys(), fontsize=7)
+    return ax
