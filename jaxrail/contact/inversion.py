@@ -9,27 +9,27 @@ error measure of its eq. (1),
 
 Method (see docs/conicity.md, "Worn-tread inversion")
 -----------------------------------------------------
-1. **Start.**  Each target picks the start with the smallest RMS from a list
-   of candidate wheels (default `default_starts`: S1002 and a grid of
-   `hollow_wear` variants of it).  Nominal conicity 0.4 on UIC60 1:40 needs a
-   hollow-worn tread (new S1002 has C3 ≈ 0.18); a good start is half the work.
-2. **Levenberg–Marquardt** on the n residuals λ(A_k) - λ_target(A_k) in the k
-   control points of `perturb` (offsets in **millimetres**, so that the
-   Jacobian entries are O(1)), with the Jacobian from **forward differences**
-   (step ``fd_step`` mm).  Why not `jax.jacfwd`: the contact search is
-   differentiated implicitly at fixed table nodes y_i, which is exact for
-   Δr(y_i) but misses how a contact-point *jump* between two nodes moves
-   with the profile; hollow-worn treads (and S1002 on UIC60 1:40 near the
-   flange root) have several such jumps within |y| < 7 mm and that missing
-   term dominates dλ/dcp (measured: up to 5× off at A = 0.5 mm).  The
-   discretised λ is a fine staircase in the control points (steps ≈ 0.002
-   at 0.13 mm node spacing), which a 0.02 mm difference step averages over.
-   The k+1 evaluations per iteration (trial point and its k shifts) for all
-   targets are one batched call of one compiled function.
-   ``jacobian="forward"`` uses `jax.jacfwd` instead (exact derivative of the
-   smooth parts; fine for treads without contact jumps).
+1. **Construction** (`construct_tread`, default ``construct=True``): the target
+   gives Δr(y) (`ContactTable.from_conicity_function`); the field side keeps
+   the start's (S1002) tread, and the flange side of the tread is rebuilt by
+   integrating the contact-path ODE (tangency on the rail, with the wheelset
+   roll) so that the left wheel's rolling radius is Δr(y) + r_right,start(y);
+   two fixed-point passes correct for the roll and field-side changes.  This
+   reaches RMS 0.0007–0.008 without any optimiser.  (The older LM from
+   hollow-worn starts stalled at 0.018–0.035: the flange-root contact that
+   sets λ(4 mm), λ(6 mm) lay outside its perturbed zone, and the conformal
+   tread that λ ≈ 0.4–0.5 at small amplitude needs is far from S1002 + bump.)
+2. **Levenberg–Marquardt** polish on the n residuals λ(A_k) - λ_target(A_k) in the k
+   control points of `perturb` (default 8 in (-40, 0) mm; offsets in
+   **millimetres**), Jacobian from **forward differences** (step ``fd_step``
+   mm): λ of a rigid-contact table is a fine staircase in the control points
+   wherever the contact point jumps between table nodes, which a difference
+   step averages over and `jax.jacfwd` (``jacobian="forward"``) does not.
+   All evaluations (construction, start, the k+1 per LM iteration for all
+   targets) are one batched call of one compiled function.
 3. Stop when every target's RMS is below ``stop_at`` (default half the
    tolerance, so the result does not sit on the edge) or after ``max_iter``.
+   ``construct=False`` is the older path: LM from the best of `default_starts`.
 
 Everything is evaluated on one ContactTable grid (default ``n=121``,
 ``y_max=0.008``: node spacing 0.133 mm; covers the EN 15302 oscillations up
