@@ -177,6 +177,9 @@ class ContactTable(eqx.Module):
 
             r_left  = r0 + lam*y,   r_right = r0 - lam*y,   delta_r = 2*lam*y,
             roll    = lam*y/e0      (axle tilt from the radius difference),
+            z       = epsilon*y^2/(2 e0)   (axle rise, consistent with the contact angles:
+                      dz/dy = (tan d_l - tan d_r)/2, so the gravitational stiffness of a
+                      constrained wheelset is W epsilon/e0),
             delta_l = delta0 + epsilon*y/e0,  delta_r = delta0 - epsilon*y/e0,
 
         where ``delta0 = contact_angle`` (default ``atan(lam)``, the cone angle)
@@ -196,7 +199,7 @@ class ContactTable(eqx.Module):
         fields = dict(
             delta_r=2.0 * lam * y, r_left=r0 + lam * y, r_right=r0 - lam * y,
             contact_angle_left=delta0 + epsilon * y / e0, contact_angle_right=delta0 - epsilon * y / e0,
-            roll=lam * y / e0, z=zero, wheel_contact_left=zero, wheel_contact_right=zero,
+            roll=lam * y / e0, z=epsilon * y ** 2 / (2 * e0), wheel_contact_left=zero, wheel_contact_right=zero,
             rail_contact_left=zero, rail_contact_right=zero,
             y_contact_left=e0 + y, y_contact_right=-e0 + y,
             curvature_wheel_left=zero, curvature_wheel_right=zero,

@@ -39,7 +39,7 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxrail._smooth import softplus
 from jaxrail.contact.creep import CreepLaw, Polach
 from jaxrail.contact.hertz import hertz_ellipse
-from jaxrail.contact.table import ContactTable
+from jaxrail.contact.table import INTERPOLATED_FIELDS, ContactTable, _evaluate_uniform
 from jaxrail.vehicle.elements import (bilinear_damper_force, bilinear_damper_velocity, dead_band,
                                       dead_band_potential, progressive_stop_force, progressive_stop_potential,
                                       rotation_matrix)
@@ -281,6 +281,15 @@ class VehicleModel(eqx.Module):
             r0r = jnp.broadcast_to(tab.r0_right, y_left.shape)
         return cl, cr, r0l, r0r
 
+    def _table_height_at_centre(self) -> Array:
+        """Axle height z_table(0) of each wheelset's table: the nominal (zero) height."""
+        tab = self.contact
+        i = INTERPOLATED_FIELDS.index("z")
+        one = lambda t: _evaluate_uniform(t.y, t.z[None], t.spline_m[i:i + 1], jnp.zeros((), t.y.dtype))[0]  # noqa
+        if self.per_wheelset_tables:
+            return jax.vmap(one)(tab)
+        return one(tab)
+
     def _poses(self, q: Array, s: Array, args: RunInputs):
         """Body poses (n_bodies, 6) from coordinates q at carbody distance s.
 
@@ -312,6 +321,7 @@ class VehicleModel(eqx.Module):
             z_tab, roll_tab = (cl.z + cr.z) / 2, (cl.roll + cr.roll) / 2
         else:
             z_tab, roll_tab = cl.z, cl.roll
+        z_tab = z_tab - self._table_height_at_centre()
         P = P.at[:nw, 2].set(trw["level"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
         aux = dict(y_rel=y_rel, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
         return P, aux
