@@ -6,6 +6,14 @@ the same formulas, in the same process; FASTSIM accuracy-cost table vs grid size
 Prints a table and writes benchmarks/results/bench_creep.json (keys
 polach_evals_per_s, she_evals_per_s, fastsim_evals_per_s (10x10), ...).
 Target (issue 3): Polach and SHE >= 1e7 contact evaluations/s on the 2-core CPU.
+
+Three paths for the Kalker coefficients of the saturating laws:
+* ``<law>_evals_per_s``: the default call, C_ij(a/b, nu) computed inside the call by the
+  fast path of `kalker_coefficients` (quintic Hermite table, docs/creep.md);
+* ``<law>_exact_kalker_evals_per_s``: C_ij computed inside the call by ``method="exact"``
+  (the evaluation used before the fast path existed);
+* ``<law>_precomputed_kalker_evals_per_s``: C_ij passed in (``kalker=``).
+The machine is shared with other jobs: the load average before and after is recorded.
 """
 
 from __future__ import annotations
@@ -22,6 +30,8 @@ import numpy as np
 
 import jaxrail  # noqa: F401  (x64)
 from jaxrail.contact import kalker as _k
+from jaxrail.contact.creep import BLOCK_SIZE
+from jaxrail.contact.kalker import kalker_coefficients
 from jaxrail.contact.creep import Fastsim, KalkerLinear, Polach, ShenHedrickElkins, VermeulenJohnson
 from jaxrail.contact.fastsim import fastsim_normalized, uniform_strips
 
@@ -141,9 +151,10 @@ def main():
     args = ap.parse_args()
     n = args.n or (200_000 if args.quick else 1_000_000)
     n_fs = n // 4 if args.quick else n // 2
-    repeats = 3 if args.quick else 5
+    repeats = 3 if args.quick else 7
     xi, eta, phi, N, a, b = inputs(n)
     dev = jax.devices()[0]
+    load0 = os.getloadavg()  # the machine is shared: the figures scale with the free CPU
 
     def jax_rate(law, m):
         f = jax.jit(lambda *c: law((c[0], c[1], c[2]), c[3], c[4], c[5], G, NU)[:3])
@@ -157,12 +168,27 @@ def main():
 
     def jax_rate_pre(law, m):
         """Kalker coefficients precomputed per contact (e.g. tabulated along a contact table)."""
-        from jaxrail.contact.kalker import kalker_coefficients
         f = jax.jit(lambda *c: law((c[0], c[1], c[2]), c[3], c[4], c[5], G, NU, kalker=c[6:])[:3])
         arrs = [jnp.asarray(v[:m]) for v in (xi, eta, phi, N, a, b)]
         arrs += list(jax.jit(kalker_coefficients)(arrs[4] / arrs[5], NU))
         jax.block_until_ready(f(*arrs))
         return m / timeit(lambda: f(*arrs), repeats)
+
+    def jax_rate_exact(law, m):
+        """Kalker coefficients computed in the call by the exact (pre-fast-path) evaluation."""
+        def call(*c):
+            C = kalker_coefficients(c[4] / c[5], NU, method="exact")
+            return law((c[0], c[1], c[2]), c[3], c[4], c[5], G, NU, kalker=C)[:3]
+        f = jax.jit(call)
+        arrs = [jnp.asarray(v[:m]) for v in (xi, eta, phi, N, a, b)]
+        jax.block_until_ready(f(*arrs))
+        return m / timeit(lambda: f(*arrs), repeats)
+
+    def kalker_rate(method, m):
+        f = jax.jit(lambda g: kalker_coefficients(g, NU, method=method))
+        g = jnp.asarray(a[:m] / b[:m])
+        jax.block_until_ready(f(g))
+        return m / timeit(lambda: f(g), repeats)
 
     rows = []
     res = {}
@@ -180,7 +206,14 @@ def main():
         res[f"{name}_speedup_vs_numpy"] = r / rn
         rows.append((name, m, r, rn, r / rn))
 
-    for name, law in (("she", ShenHedrickElkins(mu=MU)), ("polach", Polach(mu=MU))):
+    for method in ("fast", "exact"):
+        r = kalker_rate(method, n)
+        res[f"kalker_coefficients_{method}_evals_per_s"] = r
+        rows.append((f"kalker_coeffs ({method})", n, r, float("nan"), float("nan")))
+    for name, law in (("kalker_linear", KalkerLinear()), ("she", ShenHedrickElkins(mu=MU)), ("polach", Polach(mu=MU))):
+        r = jax_rate_exact(law, n)
+        res[f"{name}_exact_kalker_evals_per_s"] = r
+        rows.append((name + " (exact C_ij)", n, r, float("nan"), float("nan")))
         r = jax_rate_pre(law, n)
         res[f"{name}_precomputed_kalker_evals_per_s"] = r
         rows.append((name + " (C_ij given)", n, r, float("nan"), float("nan")))
@@ -203,11 +236,13 @@ def main():
         rate = jax_rate(law, max(2000, n_fs // (ng * ng // 25 + 1)))
         acc.append({"grid": f"{ng}x{ng}", "max_abs_error_T": err, "evals_per_s": rate})
     res["fastsim_accuracy_cost"] = acc
-    res.update(n_contacts=n, dtype=str(jnp.zeros(()).dtype), device=str(dev), platform=platform.platform(),
+    res.update(load_average_start=load0, load_average_end=os.getloadavg(), block_size=BLOCK_SIZE,
+               n_contacts=n, dtype=str(jnp.zeros(()).dtype), device=str(dev), platform=platform.platform(),
                cpu_count=os.cpu_count(), quick=bool(args.quick), jax_version=jax.__version__,
                target_polach_she_evals_per_s=1e7)
 
-    print(f"\ncreep laws, {dev}, {res['dtype']}, batch up to {n:,} contacts")
+    print(f"\ncreep laws, {dev}, {res['dtype']}, batch up to {n:,} contacts, load average "
+          f"{load0[0]:.1f} -> {res['load_average_end'][0]:.1f} (2 cores)")
     print(f"{'law':<22}{'batch':>10}{'jaxrail eval/s':>17}{'numpy eval/s':>15}{'ratio':>8}")
     for name, m, r, rn, q in rows:
         print(f"{name:<22}{m:>10,}{r:>17.3e}{rn:>15.3e}{q:>8.1f}")

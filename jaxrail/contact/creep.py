@@ -184,7 +184,7 @@ class CreepLaw(eqx.Module):
         """(Fx, Fy, Mz) of the law; every concrete law implements it."""
 
 
-BLOCK_SIZE = 8192
+BLOCK_SIZE = 4096
 """Contacts per block in the blocked evaluation of large batches (see `_evaluate_blocked`)."""
 
 
@@ -195,8 +195,8 @@ def _evaluate_blocked(self, law, vals, speed, coeffs) -> CreepForces:
     intermediate that feeds several consumers (tens per law), which for 1e6
     contacts means tens of full-size arrays through main memory.  For broadcast
     batches of at least 2 * BLOCK_SIZE contacts (and law leaves that are scalars)
-    the per-contact inputs are flattened, padded with their last element to a
-    multiple of BLOCK_SIZE and evaluated block by block with ``lax.map``, so the
+    per-contact inputs are flattened and evaluated block by block in a
+    ``lax.fori_loop`` (dynamic slices in, dynamic-update-slices out), so the
     intermediates stay in cache (2-3x faster on the 2-core CPU at 1e6 contacts).
     Scalar inputs (G, nu, ...) stay outside the blocks (a concrete nu keeps the
     pre-combined Kalker table).  Results are the same elementwise formulas;
@@ -212,24 +212,26 @@ def _evaluate_blocked(self, law, vals, speed, coeffs) -> CreepForces:
     if not (self._blocked and size >= 2 * BLOCK_SIZE and scalar_leaves):
         return self._evaluate(law, vals, speed, coeffs)
     nblk = -(-size // BLOCK_SIZE)
-    pad = nblk * BLOCK_SIZE - size
-
-    def block(v):
-        flat = jnp.broadcast_to(v, shape).reshape(-1)
-        if pad:
-            flat = jnp.concatenate([flat, jnp.broadcast_to(flat[-1], (pad,))])
-        return flat.reshape(nblk, BLOCK_SIZE)
-
-    blocked = {k: block(v) for k, v in {**per_contact, **extra}.items()}
+    flat = {k: jnp.broadcast_to(v, shape).reshape(-1) for k, v in {**per_contact, **extra}.items()}
     scalars = {k: v for k, v in vals.items() if v.ndim == 0}
 
-    def one(bl):
+    def one(start):
+        bl = {k: jax.lax.dynamic_slice_in_dim(v, start, BLOCK_SIZE) for k, v in flat.items()}
         v = {**scalars, **{k: bl[k] for k in per_contact}}
         cs = None if coeffs is None else tuple(bl[f"C{i}"] for i in range(len(coeffs)))
         return self._evaluate(law, v, bl.get("speed"), cs)
 
-    out = jax.lax.map(one, blocked)
-    return jax.tree_util.tree_map(lambda x: x.reshape(-1)[:size].reshape(shape), out)
+    # the last block is shifted back to end at the last contact (it overlaps the one
+    # before and rewrites the same values): no padding, no copies of the inputs
+    def body(i, outs):
+        start = jnp.minimum(i * BLOCK_SIZE, size - BLOCK_SIZE)
+        res = one(start)
+        return jax.tree_util.tree_map(lambda o, r: jax.lax.dynamic_update_slice_in_dim(o, r, start, 0), outs, res)
+
+    dtype = next(iter(flat.values())).dtype
+    init = CreepForces(*(jnp.zeros((size,), dtype) for _ in CreepForces._fields))
+    out = jax.lax.fori_loop(0, nblk, body, init)
+    return jax.tree_util.tree_map(lambda x: x.reshape(shape), out)
 
 
 def _validate(law, v):

@@ -38,6 +38,32 @@ Interpolation in nu (REFERENCES.md §3.1 lists two schemes; pick with
 
 At a/b = 1, nu = 0.3: "contact" gives C11 = 4.300, C22 = 3.7285, C23 = 1.5003,
 C33 = 1.1848; "linear" gives 4.336, 3.732, 1.502, 1.184.
+
+Evaluation (``method``, static)
+-------------------------------
+``"exact"`` evaluates the definition above directly (spline in ln(a/b) for the
+12 columns, 12 exp, the nu combination, both asymptotic branches): ~0.4 us per
+contact on the 2-core CPU.  ``"fast"`` (default) evaluates the same function
+from a table built once at import:
+
+* inside the table, a piecewise **quintic Hermite** interpolant on a uniform grid
+  in u = a/b (a <= b), u = 2 - b/a (a > b), the variable in which the 19 table
+  rows are equally spaced (u = 0.1 ... 1.9; u is C1 in a/b); 32 cells per row
+  interval, each matching value, first and second derivative of the exact column
+  function at both ends, so it is C2 and reproduces the table rows exactly.  The
+  tabulated functions are those the nu schemes combine linearly (1/C_j for
+  "contact", C_j for "linear"), so the nu combination of a cell's polynomials is
+  again one polynomial: for a concrete scalar nu (the usual case, a material
+  constant) the four combined polynomials are pre-built (cached per nu value)
+  and each contact costs an index computation, 24 table reads, four degree-5
+  Horner evaluations and four reciprocals; for a traced nu (``grad`` w.r.t. nu,
+  a per-contact nu) the 12 column polynomials are combined per contact;
+* beyond the table, the same asymptote x exp(r(d)) as "exact", written without
+  logarithms (one log, two sqrt, five exp per contact).
+
+Measured (tests/test_kalker.py, docs/creep.md): fast vs exact <= 2e-11 relative
+(both schemes, nu in [0, 0.5], 1e-5 <= a/b <= 1e5); in float32 both methods are within
+2e-6 of float64.
 """
 
 from __future__ import annotations
@@ -182,7 +208,8 @@ def _is_concrete(*xs) -> bool:
 def kalker_coefficients(a_over_b: ArrayLike, nu: ArrayLike, *, scheme: str = "contact", method: str = "fast"):
     """Kalker's linear creep coefficients (C11, C22, C23, C33) at ellipse ratio a/b and nu.
 
-    Smooth (C2 inside the table, C1 at its edges), ``jit``/``vmap``/``grad``-safe.
+    Smooth (C2 inside the table, C1 at its edges), ``jit``/``vmap``/``grad``-safe
+(both methods).
 
     Args:
         a_over_b: a/b > 0, a along the rolling direction (any positive value; the
