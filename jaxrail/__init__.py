@@ -10,7 +10,8 @@ from jaxrail._config import configure as _configure
 _configure()
 
 from jaxrail import contact  # noqa: E402
-from jaxrail import vehicle, vehicles  # noqa: E402
+from jaxrail import track, vehicle, vehicles  # noqa: E402
+from jaxrail.vehicle.model import VehicleModel  # noqa: E402
 
-__all__ = ["contact", "vehicle", "vehicles"]
+__all__ = ["contact", "track", "vehicle", "vehicles", "VehicleModel"]
 __version__ = "0.1.0"

@@ -116,10 +116,12 @@ def coco_locomotive(*, clearance: float = 0.5e-3) -> VehicleParams:
         bump_stop=BumpStop.linear(0.030, 5e6),
         semi_spacing=1.0, height=1.1, antiroll_stiffness=2e6)
     yaw = YawDamper(damper=Damper(1.5e6, 15e3, 0.02, 15e6, 1.0), semi_spacing=1.3, length=0.6, angle=0.0)
-    # bogie centre at the middle axle; axles +1.8, 0, -2.0 m
+    # axles 1.8 m and 2.0 m apart; the frame CG (bogie centre) at their centroid, so that
+    # the static axle loads are equal (17 t)
+    axles = jnp.array([1.8, 0.0, -2.0])
     return VehicleParams(wheelset=wheelset, frame=frame, carbody=carbody, primary=primary, secondary=secondary,
                          yaw_damper=yaw, bogie_positions=jnp.array([5.035, -5.035]),
-                         axle_positions=jnp.array([1.8, 0.0, -2.0]), name="coco_locomotive")
+                         axle_positions=axles - jnp.mean(axles), name="coco_locomotive")
 
 
 def bobo_locomotive(layout: str = "OI", *, angle_deg: float = 4.0) -> VehicleParams:
