@@ -1,0 +1,20 @@
+"""Time-domain simulation of vehicles and populations (`simulate`, `simulate_batch`).
+
+    import jaxrail as jr
+    from jaxrail.simulate import simulate, simulate_batch
+
+    sol = simulate(model, jr.track.straight(irregularity=irr), 300 / 3.6, 20.0)
+    ay = sol.signal("carbody_front_ay")                 # [m/s^2] at sol.ts
+    pop = simulate_batch(model, track, 300 / 3.6, 20.0,
+                         where=lambda m: m.params.yaw_damper.damper.damping, values=c_yaw)
+
+See docs/simulate.md.
+"""
+
+from jaxrail.simulate.solution import (CONTACT_LOST, MAX_STEPS, NONFINITE, SOLVER_FAILURE, STATUS,
+                                       STEP_SIZE_COLLAPSE, SUCCESS, Solution, status_message)
+from jaxrail.simulate.solve import RK4, SOLVERS, WHEEL_RAIL_FIELDS, simulate
+from jaxrail.simulate.batch import population_size, simulate_batch, stack
+
+__all__ = ["simulate", "simulate_batch", "stack", "population_size", "Solution", "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
+           "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "status_message"]

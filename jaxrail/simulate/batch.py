@@ -1,0 +1,230 @@
+"""`simulate_batch`: a population of runs, sharded across devices and chunked.
+
+    pop = simulate_batch(model, track, speed, t_final,
+                         where=lambda m: m.params.yaw_damper.damper.damping,
+                         values=jnp.linspace(1e6, 5e6, 1024), chunk_size=256)
+
+The population is the leading axis of any of: ``values`` (leaves put into ``model`` by
+``where``), a stacked model (``stacked_model=True``, e.g. from `stack`), a stacked track
+(``track_batched=True``, e.g. ``Track`` with a `jaxrail.track.irregularities` sample per
+member), speeds (``speed_batched=True``) and initial states (``x0_batched=True``).  Unbatched
+inputs are shared by every member.
+
+Devices: each chunk is split evenly across ``devices`` (default ``jax.devices()``, every
+device of every process) by `jax.shard_map` over a 1-D mesh with axis ``"batch"``; each
+device runs `jax.vmap` of `simulate` on its slice, so a device's loop finishes on its
+own.  With one device this is plain `vmap`.  Chunks (``chunk_size`` members, padded to a
+multiple of the device count by repeating the last member) run one after the other and
+are copied to host memory, so populations larger than device memory work; every chunk
+has the same shape, so there is one compilation.
+
+Multi-host (``jax.distributed.initialize()`` on every process, same program and the same
+inputs on every process): the mesh spans ``jax.devices()`` of all hosts, chunk inputs are
+built with ``jax.make_array_from_callback`` and results gathered with
+``multihost_utils.process_allgather``, so every process returns the whole population.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, Callable, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from jaxrail.simulate.solution import Solution
+from jaxrail.simulate.solve import simulate
+
+__all__ = ["simulate_batch", "stack", "population_size"]
+
+
+def stack(items: Sequence[Any]) -> Any:
+    """Stack a list of pytrees of the same structure (models, tracks, speed profiles) along
+    a new leading axis (array leaves only; static fields must agree)."""
+    items = list(items)
+    if not items:
+        raise ValueError("stack: empty list")
+    dyn = [eqx.partition(it, eqx.is_array) for it in items]
+    st0 = dyn[0][1]
+    td = jax.tree.structure(dyn[0][0])
+    for d, s in dyn[1:]:
+        if jax.tree.structure(d) != td or jax.tree.structure(s) != jax.tree.structure(st0):
+            raise ValueError("stack: items differ in structure or static fields")
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *[d for d, _ in dyn])
+    return eqx.combine(stacked, st0)
+
+
+def _leading(tree, name) -> int | None:
+    sizes = {int(np.shape(x)[0]) for x in jax.tree.leaves(eqx.filter(tree, eqx.is_array)) if np.ndim(x) > 0}
+    leaves = [x for x in jax.tree.leaves(eqx.filter(tree, eqx.is_array))]
+    if not leaves:
+        raise ValueError(f"simulate_batch: {name} is marked batched but has no array leaves")
+    if any(np.ndim(x) == 0 for x in leaves) or len(sizes) != 1:
+        raise ValueError(f"simulate_batch: every array leaf of {name} needs the same leading population axis, "
+                         f"got leading sizes {sorted(sizes)}")
+    return sizes.pop()
+
+
+def population_size(batched: dict) -> int:
+    """Common leading size of the batched inputs (ValueError naming the one that differs)."""
+    sizes = {k: _leading(v, k) for k, v in batched.items()}
+    if not sizes:
+        raise ValueError("simulate_batch: nothing is batched; give values=, stacked_model=True, "
+                         "track_batched=True, speed_batched=True or x0_batched=True")
+    if len(set(sizes.values())) != 1:
+        raise ValueError(f"simulate_batch: batched inputs have different population sizes {sizes}")
+    return next(iter(sizes.values()))
+
+
+def _member(shared: dict, b: dict) -> Solution:
+    model = b["model"] if "model" in b else shared["model"]
+    if "values" in b:
+        model = eqx.tree_at(shared["where"], model, b["values"])
+    track = b["track"] if "track" in b else shared["track"]
+    speed = b["speed"] if "speed" in b else shared["speed"]
+    x0 = b["x0"] if "x0" in b else shared["x0"]
+    return simulate(model, track, speed, shared["t_final"], x0=x0, **shared["kw"])
+
+
+@eqx.filter_jit
+def _run_vmap(shared, bat):
+    return jax.vmap(lambda b: _member(shared, b))(bat)
+
+
+def _sharded_runner(mesh: Mesh):
+    @eqx.filter_jit
+    def run(shared, bat):
+        dyn_s, st_s = eqx.partition(shared, eqx.is_array)
+        dyn_b, st_b = eqx.partition(bat, eqx.is_array)
+
+        def body(ds, db):
+            s = eqx.combine(ds, st_s)
+            sols = jax.vmap(lambda x: _member(s, eqx.combine(x, st_b)))(db)
+            return sols
+
+        f = jax.shard_map(body, mesh=mesh, in_specs=(P(), P("batch")), out_specs=P("batch"), check_vma=False)
+        return f(dyn_s, dyn_b)
+    return run
+
+
+_RUNNERS: dict = {}
+
+
+def _runner_for(devices) -> Callable:
+    key = tuple(d.id for d in devices)
+    if key not in _RUNNERS:
+        _RUNNERS[key] = _sharded_runner(Mesh(np.asarray(devices), ("batch",)))
+    return _RUNNERS[key]
+
+
+def _slice(tree, start, stop, pad_to):
+    def cut(x):
+        x = np.asarray(x)[start:stop]
+        n = x.shape[0]
+        if n < pad_to:
+            x = np.concatenate([x, np.repeat(x[-1:], pad_to - n, axis=0)], axis=0)
+        return x
+    dyn, st = eqx.partition(tree, eqx.is_array)
+    return eqx.combine(jax.tree.map(cut, dyn), st)
+
+
+def _to_global(tree, mesh: Mesh, spec):
+    sharding = NamedSharding(mesh, spec)
+    dyn, st = eqx.partition(tree, eqx.is_array)
+    if jax.process_count() > 1:
+        put = lambda x: jax.make_array_from_callback(np.shape(x), sharding, lambda idx: np.asarray(x)[idx])  # noqa
+    else:
+        put = lambda x: jax.device_put(x, sharding)  # noqa
+    return eqx.combine(jax.tree.map(put, dyn), st)
+
+
+def _to_host(tree):
+    dyn, st = eqx.partition(tree, eqx.is_array)
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        dyn = multihost_utils.process_allgather(dyn, tiled=True)
+    return eqx.combine(jax.tree.map(np.asarray, dyn), st)
+
+
+def simulate_batch(model, track=None, speed: Any = None, t_final: float | None = None, *, where=None,
+                   values: Any = None, stacked_model: bool = False, track_batched: bool = False,
+                   speed_batched: bool = False, x0: Any = None, x0_batched: bool = False,
+                   chunk_size: int | None = None, devices: Sequence | None = None, progress: bool = False,
+                   **simulate_kwargs) -> Solution:
+    """Run a population with `simulate`, sharded across devices and in chunks.
+
+    Args:
+        model: the base model (or, with ``stacked_model=True``, a model whose array leaves
+            all carry the population axis, e.g. ``stack([m1, m2, ...])``).
+        track, speed, t_final: as for `simulate`; ``track``/``speed`` carry the population
+            axis when ``track_batched``/``speed_batched``.
+        where, values: member i is ``eqx.tree_at(where, model, values[i])``; ``values`` is an
+            array or a pytree of arrays (leading axis = population), ``where`` returns the
+            matching node(s) of the model, e.g.
+            ``lambda m: (m.params.primary.ky, m.params.yaw_damper.damper.damping)``.
+            Reuse the same ``where`` object to reuse the compilation.
+        x0: initial state(s) ((n_states,) shared or (B, n_states) with ``x0_batched``).
+        chunk_size: members per chunk (default: the whole population); rounded up to a
+            multiple of the device count.
+        devices: devices to shard over (default ``jax.devices()``).
+        progress: print one line per chunk (members done, elapsed, throughput) to stderr.
+        **simulate_kwargs: forwarded to `simulate` (solver, dt, saveat, outputs, ...).
+
+    Returns:
+        `Solution` with a leading population axis, NumPy arrays on the host.  Each member
+        has its own ``status``; a failing member never aborts the others.
+    """
+    if t_final is None or speed is None:
+        raise ValueError("simulate_batch: speed and t_final are required")
+    if (where is None) != (values is None):
+        raise ValueError("simulate_batch: give both where= and values=, or neither")
+    if where is not None and stacked_model:
+        raise ValueError("simulate_batch: use either where/values or stacked_model=True")
+    bat: dict = {}
+    shared: dict = {"model": model, "track": track, "speed": speed, "x0": x0, "where": where,
+                    "t_final": float(t_final), "kw": dict(simulate_kwargs)}
+    if values is not None:
+        bat["values"] = jax.tree.map(jnp.asarray, values)
+    for name, flag in (("model", stacked_model), ("track", track_batched), ("speed", speed_batched),
+                       ("x0", x0_batched)):
+        if flag:
+            if shared[name] is None:
+                raise ValueError(f"simulate_batch: {name}_batched=True but {name} is None")
+            bat[name] = shared.pop(name)
+            if name == "speed" and not hasattr(bat[name], "speed"):
+                bat[name] = jnp.asarray(bat[name], dtype=jnp.result_type(float))
+            if name == "x0":
+                bat[name] = jnp.asarray(bat[name], dtype=jnp.result_type(float))
+    n = population_size(bat)
+    devices = list(jax.devices() if devices is None else devices)
+    n_dev = len(devices)
+    chunk = n if chunk_size is None else int(chunk_size)
+    if chunk < 1:
+        raise ValueError(f"simulate_batch: chunk_size must be >= 1, got {chunk_size}")
+    chunk = min(chunk, n)
+    chunk = -(-chunk // n_dev) * n_dev
+    n_chunks = -(-n // chunk)
+    results = []
+    t_start = time.perf_counter()
+    for k in range(n_chunks):
+        lo, hi = k * chunk, min((k + 1) * chunk, n)
+        part = _slice(bat, lo, hi, chunk)
+        if n_dev == 1:
+            out = _run_vmap(shared, jax.device_put(part, devices[0]))
+        else:
+            mesh = Mesh(np.asarray(devices), ("batch",))
+            out = _runner_for(devices)(_to_global(shared, mesh, P()), _to_global(part, mesh, P("batch")))
+        out = _to_host(out)
+        results.append(jax.tree.map(lambda x, m=hi - lo: x[:m], out))
+        if progress:
+            el = time.perf_counter() - t_start
+            rate = hi * float(t_final) / el
+            print(f"simulate_batch: chunk {k + 1}/{n_chunks}, {hi}/{n} members, {el:.1f} s, "
+                  f"{rate:.1f} member*sim-s/s", file=sys.stderr, flush=True)
+    if len(results) == 1:
+        return results[0]
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *results)
