@@ -69,6 +69,7 @@ def run(n_designs, n_speeds, repeats, device=None):
         jax.vmap(lambda v: st.linearize(model(l, k, c), v, states=idx))(speeds))))
     rand = jnp.asarray(np.random.default_rng(1).normal(size=(n_designs * n_speeds, m, m)))
     bare = jax.jit(jax.vmap(jnp.linalg.eigvals))
+    print("(a) root locus", flush=True)
     t_rl = timeit(rl, lam, kp, cyd, repeats=repeats)
     t_bare = timeit(bare, rand, repeats=repeats)
     n_pts = n_designs * n_speeds
@@ -85,6 +86,7 @@ def run(n_designs, n_speeds, repeats, device=None):
     bracket = (20.0, 300.0)
     cs = jax.jit(jax.vmap(lambda l, k, c: st.critical_speed(model(l, k, c), bracket=bracket, n_sweep=8,
                                                              states=idx)))
+    print("(b) critical speeds", flush=True)
     t_cs = timeit(cs, lam, kp, cyd, repeats=repeats)
     r = cs(lam, kp, cyd)
     out["critical_speeds_per_s"] = n_designs / t_cs
@@ -113,16 +115,21 @@ def run(n_designs, n_speeds, repeats, device=None):
     out["max_rel_diff_vs_bisection_40"] = float(np.max(np.abs(np.asarray(r.speed)[ok] - vb[ok]) / vb[ok]))
 
     # (c) gradient cost: grad of the summed critical speeds w.r.t. the whole model batch
-    batch = jax.vmap(model)(lam, kp, cyd)
+    # (measured on at most 200 designs: a 1000-design reverse pass stalled with idle CPUs
+    # on the 2-core machine — see the report)
+    ng = min(n_designs, 200)
+    batch = jax.vmap(model)(lam[:ng], kp[:ng], cyd[:ng])
     cs_m = jax.jit(lambda b: jnp.sum(eqx.filter_vmap(lambda q: st.critical_speed(q, bracket=bracket, n_sweep=8,
                                                                                    states=idx).speed)(b)))
     g_m = jax.jit(jax.grad(lambda b: jnp.sum(eqx.filter_vmap(
         lambda q: st.critical_speed(q, bracket=bracket, n_sweep=8, states=idx).speed)(b))))
     t_v = timeit(cs_m, batch, repeats=repeats)
+    print("(c) gradient", flush=True)
     t_g = timeit(g_m, batch, repeats=repeats)
     n_leaves = len(jax.tree_util.tree_leaves(car))
     out["grad_cost_ratio"] = t_g / t_v
     out["n_leaves"] = n_leaves
+    out["grad_designs"] = ng
     out["fd_cost_ratio"] = 2 * n_leaves * t_v / t_g   # central FD needs 2 critical speeds per leaf
     out["times_s"] = {"rootlocus": t_rl, "bare_eigvals": t_bare, "tracked_rootlocus": t_tr, "critical_speed": t_cs,
                       "bisection": t_bs, "critical_speed_sum": t_v, "gradient": t_g}
@@ -134,10 +141,11 @@ def main():
     p.add_argument("--quick", action="store_true")
     p.add_argument("--designs", type=int, default=None)
     p.add_argument("--speeds", type=int, default=50)
+    p.add_argument("--repeats", type=int, default=3)
     a = p.parse_args()
     n = a.designs or (100 if a.quick else 1000)
     res = {"machine": platform.platform(), "cpu_count": os.cpu_count(), "jax": jax.__version__,
-           "dtype": str(jnp.result_type(float)), "cpu": run(n, a.speeds if not a.quick else 20, 1 if a.quick else 3)}
+           "dtype": str(jnp.result_type(float)), "cpu": run(n, a.speeds if not a.quick else 20, 1 if a.quick else a.repeats)}
     res.update({k: res["cpu"][k] for k in ("rootlocus_ratio_vs_eigvals", "critical_speeds_per_s", "grad_cost_ratio",
                                            "bisection_ratio")})
     try:

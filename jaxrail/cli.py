@@ -195,6 +195,119 @@ def demo(
     typer.echo(f"\nwrote {out / 'contact_conicity.png'} and {out / 'summary.json'}")
 
 
+# ----------------------------------------------------------------------------- linear stability (issue 6)
+_VEHICLES = ("high_speed_car", "manchester_vehicle1", "coco_locomotive", "bobo_locomotive")
+
+
+def _range_kmh(text: str):
+    """'100:900:50' → speeds [m/s] 100, 150, ... 900 km/h; 'a:b' → (a, b) [m/s]."""
+    import numpy as np
+
+    try:
+        parts = [float(x) for x in text.split(":")]
+    except ValueError as exc:
+        raise typer.BadParameter(f"cannot read {text!r}; use e.g. 100:900:50 (km/h)") from exc
+    if len(parts) == 3:
+        return np.arange(parts[0], parts[1] + 0.5 * parts[2], parts[2]) / 3.6
+    if len(parts) == 2:
+        return parts[0] / 3.6, parts[1] / 3.6
+    raise typer.BadParameter(f"cannot read {text!r}; use start:stop[:step] in km/h")
+
+
+def _stability_model(vehicle: str, conicity: Optional[float]):
+    from jaxrail import VehicleModel, vehicles
+    from jaxrail.contact import ContactTable
+
+    if vehicle not in _VEHICLES:
+        raise typer.BadParameter(f"unknown vehicle {vehicle!r}; choose one of {_VEHICLES}")
+    params = getattr(vehicles, vehicle)()
+    table = ContactTable.from_conicity(conicity) if conicity is not None else vehicles.default_contact(params)
+    return VehicleModel(params, table, config="lateral")
+
+
+@app.command()
+def rootlocus(
+    vehicle: str = typer.Option("high_speed_car", help=f"preset: {', '.join(_VEHICLES)}"),
+    conicity: Optional[float] = typer.Option(None, help="linear contact of this equivalent conicity "
+                                             "(default: the preset's S1002/UIC60 table)"),
+    speeds_kmh: str = typer.Option("100:900:50", help="start:stop:step [km/h]"),
+    plot: Optional[Path] = typer.Option(None, help="write the root locus (ζ vs f) to this PNG"),
+):
+    """Root locus over speed (lateral model): least-damped modes per speed, THMM and VJ."""
+    import numpy as np
+
+    from jaxrail import stability as st
+
+    model = _stability_model(vehicle, conicity)
+    rl = st.root_locus(model, np.asarray(_range_kmh(speeds_kmh)))
+    t = st.thmm(rl)
+    typer.echo(f"{'speed [km/h]':>12s} {'THMM ζ':>8s} {'f [Hz]':>7s}  kind")
+    for v, z, f, k in zip(np.asarray(rl.speed) * 3.6, t["damping_ratio"], t["frequency"], t["kind"]):
+        typer.echo(f"{v:12.0f} {z:8.4f} {f:7.3f}  {k}")
+    vj = st.velocity_jump(rl)
+    typer.echo(f"velocity jump (carbody → bogie hunting): {'none in sweep' if np.isinf(vj) else f'{vj * 3.6:.0f} km/h'}")
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from jaxrail.stability.plot import plot_root_locus
+
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        plot_root_locus(rl, ax=ax)
+        fig.tight_layout()
+        fig.savefig(plot, dpi=120)
+        plt.close(fig)
+        typer.echo(f"figure: {plot}")
+
+
+@app.command("critical-speed")
+def critical_speed_cmd(
+    vehicle: str = typer.Option("high_speed_car", help=f"preset: {', '.join(_VEHICLES)}"),
+    conicity: Optional[float] = typer.Option(None, help="linear contact of this equivalent conicity"),
+    threshold: float = typer.Option(0.0, help="damping-ratio threshold (0: Hopf point; seed 001: 0.05)"),
+    bracket_kmh: str = typer.Option("50:900", help="search bracket lo:hi [km/h]"),
+    grad: bool = typer.Option(False, help="also print dv_crit/dθ for every parameter, ranked by elasticity"),
+    top: int = typer.Option(20, help="rows of the ranked gradient"),
+):
+    """Linear critical speed (sweep + Newton on the Hopf system) and, with --grad, its exact gradient."""
+    import jax
+    import numpy as np
+
+    from jaxrail import stability as st
+
+    model = _stability_model(vehicle, conicity)
+    lo, hi = _range_kmh(bracket_kmh)
+
+    def vc(m):
+        return st.critical_speed(m, threshold=threshold, bracket=(lo, hi)).speed
+
+    r = st.critical_speed(model, threshold=threshold, bracket=(lo, hi))
+    typer.echo(f"critical speed = {float(r.speed) * 3.6:.2f} km/h  (ζ = {threshold}),  f = {float(r.frequency):.3f} Hz, "
+               f"mode {r.kind},  status: {r.message}")
+    if grad:
+        g = jax.grad(lambda p: vc(_with_params(model, p)))(model.params)
+        rows = []
+        for (path, gi), (_, x) in zip(jax.tree_util.tree_flatten_with_path(g)[0],
+                                      jax.tree_util.tree_flatten_with_path(model.params)[0]):
+            gi, x = np.ravel(np.asarray(gi)), np.ravel(np.asarray(x))
+            for k in range(gi.size):
+                name = jax.tree_util.keystr(path) + (f"[{k}]" if gi.size > 1 else "")
+                rows.append((name, float(gi[k]), float(gi[k] * x[k] / float(r.speed))))
+        rows.sort(key=lambda t: -abs(t[2]))
+        typer.echo(f"{'parameter':50s} {'dv/dθ [SI]':>13s} {'elasticity':>11s}")
+        for name, gi, e in rows[:top]:
+            typer.echo(f"{name:50s} {gi:13.4e} {e:11.4f}")
+
+
+def _with_params(model, params):
+    import equinox as eqx
+
+    return eqx.tree_at(lambda m: m.params, model, params)
+
+
+
 def main():  # pragma: no cover
     app()
 
