@@ -15,6 +15,8 @@ from jaxrail.simulate.solution import (CONTACT_LOST, MAX_STEPS, NONFINITE, SOLVE
                                        STEP_SIZE_COLLAPSE, SUCCESS, Solution, status_message)
 from jaxrail.simulate.solve import RK4, SOLVERS, WHEEL_RAIL_FIELDS, simulate
 from jaxrail.simulate.batch import population_size, simulate_batch, stack
+from jaxrail.simulate.constant_speed import ConstantSpeedResult, constant_speed_method, lateral_amplitudes
 
-__all__ = ["simulate", "simulate_batch", "stack", "population_size", "Solution", "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
+__all__ = ["simulate", "simulate_batch", "stack", "population_size", "constant_speed_method",
+           "ConstantSpeedResult", "lateral_amplitudes", "Solution", "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
            "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "status_message"]
