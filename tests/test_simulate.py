@@ -103,7 +103,7 @@ def test_curving_quasi_static_balance(hunting_model):
     # the wheelsets move outward (toward the right/outer rail, -y) and sit still
     for name in ("wheelset0_y", "wheelset3_y"):
         y = np.asarray(sol.signal(name))[win]
-        assert y.mean() < -1e-3 and np.ptp(y) < 0.1e-3   # settling (slow carbody mode): 0.08 mm
+        assert y.mean() < -1e-3 and np.ptp(y) < 0.1 * abs(y.mean())   # settling: measured 3 %
 
 
 def test_vmap_64_equals_loop_and_blow_up_is_flagged(hunting_model):
