@@ -191,6 +191,7 @@ def demo(
     fig.tight_layout()
     fig.savefig(out / "contact_conicity.png", dpi=110)
     plt.close(fig)
+    summary["time_domain"] = _demo_time_domain(out, quick)  # issue 5: short irregular-track run
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     typer.echo(f"\nwrote {out / 'contact_conicity.png'} and {out / 'summary.json'}")
 
@@ -306,6 +307,121 @@ def _with_params(model, params):
 
     return eqx.tree_at(lambda m: m.params, model, params)
 
+
+
+# ----------------------------------------------------------------------------- time domain (issue 5)
+def _simulation_setup(vehicle: str, track: str, length: float, seed: int, conicity: Optional[float], config: str):
+    import jaxrail as jr
+    from jaxrail import VehicleModel, vehicles
+    from jaxrail.contact import ContactTable
+
+    if vehicle not in _VEHICLES:
+        raise typer.BadParameter(f"unknown vehicle {vehicle!r}; choose one of {_VEHICLES}")
+    params = getattr(vehicles, vehicle)()
+    table = (ContactTable.from_conicity(conicity, r0=float(params.wheelset.radius)) if conicity is not None
+             else vehicles.default_contact(params))
+    model = VehicleModel(params, table, config=config)
+    if track == "smooth":
+        trk = jr.track.straight()
+    else:
+        if track not in jr.track.spectra_names():
+            raise typer.BadParameter(f"unknown track {track!r}; 'smooth' or one of {jr.track.spectra_names()}")
+        trk = jr.track.straight(irregularity=jr.track.irregularity(track, length, seed=seed))
+    return model, trk
+
+
+def _plot_run(sol, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    t = np.asarray(sol.ts)
+    fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for n in ("carbody_front_ay", "carbody_front_az"):
+        if n in sol.outputs:
+            axs[0].plot(t, np.asarray(sol.signal(n)), lw=0.7, label=n)
+    axs[0].set_ylabel("carbody [m/s²]")
+    axs[1].plot(t, np.asarray(sol.signal("frame0_ay_axle0")), lw=0.5, label="frame0_ay_axle0")
+    axs[1].set_ylabel("frame [m/s²]")
+    axs[2].plot(t, 1e3 * np.asarray(sol.signal("wheelset0_y")), lw=0.7, label="wheelset0_y")
+    axs[2].set_ylabel("wheelset y [mm]")
+    axs[2].set_xlabel("t [s]")
+    for a in axs:
+        a.legend(loc="upper right", fontsize=8)
+    axs[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _run_summary(sol) -> dict:
+    import numpy as np
+
+    rms = lambda n: float(np.sqrt(np.mean(np.asarray(sol.signal(n)) ** 2)))  # noqa: E731
+    out = {"status": int(sol.status), "message": str(sol.message), "steps": int(sol.num_steps),
+           "min_wheel_load_kN": float(sol.min_wheel_load) / 1e3}
+    for n in ("carbody_front_ay", "carbody_front_az", "frame0_ay_axle0"):
+        if n in sol.outputs:
+            out[f"rms_{n}"] = rms(n)
+    out["max_abs_wheelset0_y_mm"] = float(np.max(np.abs(np.asarray(sol.signal("wheelset0_y"))))) * 1e3
+    out["max_abs_sum_Y_kN"] = max(float(np.max(np.abs(np.asarray(v)))) for k, v in sol.outputs.items()
+                                  if k.endswith("_sum_Y")) / 1e3
+    return out
+
+
+@app.command("simulate")
+def simulate_cmd(
+    vehicle: str = typer.Option("high_speed_car", help=f"preset: {', '.join(_VEHICLES)}"),
+    speed_kmh: float = typer.Option(300.0, help="constant speed [km/h]"),
+    track: str = typer.Option("german-low", help="irregularity spectrum (e.g. german-low, chinese, fra-5) or smooth"),
+    length: float = typer.Option(2000.0, help="irregular track length [m]"),
+    seed: int = typer.Option(0, help="irregularity seed"),
+    t_final: Optional[float] = typer.Option(None, help="simulated time [s] (default: to the end of the track)"),
+    conicity: Optional[float] = typer.Option(None, help="linear contact of this conicity instead of S1002/UIC60"),
+    config: str = typer.Option("full", help="model config: full or lateral"),
+    solver: str = typer.Option("rk4", help="rk4 (fixed 1 ms, default), tsit5, dopri5, kvaerno5"),
+    out: Path = typer.Option(Path("run.npz"), help="output .npz (ts, ys, status and every signal, SI)"),
+    plot: bool = typer.Option(False, help="also write <out>.png (carbody, frame, wheelset signals)"),
+):
+    """Time-domain run on an irregular straight track; writes every signal to an .npz."""
+    import numpy as np
+
+    from jaxrail.simulate import simulate
+
+    v = speed_kmh / 3.6
+    if not v > 0:
+        raise typer.BadParameter("--speed-kmh must be > 0")
+    model, trk = _simulation_setup(vehicle, track, length, seed, conicity, config)
+    T = t_final if t_final is not None else max((length - 60.0) / v, 0.5)
+    sol = simulate(model, trk, v, T, s0=30.0, solver=solver)
+    np.savez(out, **sol.to_numpy())
+    rep = _run_summary(sol)
+    typer.echo(f"{vehicle} at {speed_kmh:.0f} km/h on {track}, {T:.2f} s: {rep['message']} ({rep['steps']} steps)")
+    for k, val in rep.items():
+        if k not in ("message", "steps", "status"):
+            typer.echo(f"  {k:28s} {val:10.4f}")
+    typer.echo(f"wrote {out}")
+    if plot:
+        png = out.with_suffix(".png")
+        _plot_run(sol, png, f"{vehicle}, {speed_kmh:.0f} km/h, {track}")
+        typer.echo(f"figure: {png}")
+
+
+def _demo_time_domain(out: Path, quick: bool) -> dict:
+    """The demo's short irregular-track run (high-speed car, German low, 300 km/h)."""
+    from jaxrail.simulate import simulate
+
+    model, trk = _simulation_setup("high_speed_car", "german-low", 600.0, 0, 0.18 if quick else None, "full")
+    T = 1.0 if quick else 3.0
+    sol = simulate(model, trk, 300 / 3.6, T, s0=30.0)
+    rep = _run_summary(sol)
+    typer.echo(f"\ntime domain: high-speed car, 300 km/h, German low, {T} s: {rep['message']}; "
+               f"carbody ay RMS {rep['rms_carbody_front_ay']:.3f} m/s², frame ay RMS "
+               f"{rep['rms_frame0_ay_axle0']:.3f} m/s², max |y| {rep['max_abs_wheelset0_y_mm']:.2f} mm")
+    _plot_run(sol, out / "time_domain.png", "high-speed car, 300 km/h, German low")
+    return rep
 
 
 def main():  # pragma: no cover
