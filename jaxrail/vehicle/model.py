@@ -59,7 +59,8 @@ class WheelRailState(eqx.Module):
     """Wheel/rail quantities of every wheel, shape (n_wheelsets, 2) [left, right] (SI).
 
     Q vertical wheel load [N] (>= 0 in contact; negative before the softplus floor means
-    lift-off), Y lateral wheel/rail force on the wheel in the track frame [N] (+ left),
+    lift-off), Y lateral wheel/rail force on the wheel in the rail plane [N] (+ left; the
+    plane rolled by cant and cross level),
     N normal load [N], creepages xi, eta, spin [-, -, 1/m], creep forces Fx, Fy [N] and spin
     moment Mz [N m] in the contact frames, contact angle [rad], lateral contact position on
     the wheel profile [m] (the profile's y, toward the field side) and on the rail,
@@ -311,7 +312,10 @@ class VehicleModel(eqx.Module):
         # wheelsets: constraint from the contact table
         trw = self._track_state(args, s + xw)
         y_w = P[:nw, 1] - y_curve[:nw]
-        y_rel = y_w - trw["alignment"]
+        # the rail plane is rolled by phi_t (cant + cross level) about the centreline: the
+        # shift along the plane is u = y + r0 phi_t - alignment, and the axle rises by u phi_t
+        r0w = p.wheelset.radius
+        y_rel = y_w - trw["alignment"] + r0w * trw["roll"]
         if self.gauge_irregularity:
             yl, yr = y_rel - trw["gauge"] / 2, y_rel + trw["gauge"] / 2
         else:
@@ -322,7 +326,7 @@ class VehicleModel(eqx.Module):
         else:
             z_tab, roll_tab = cl.z, cl.roll
         z_tab = z_tab - self._table_height_at_centre()
-        P = P.at[:nw, 2].set(trw["level"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
+        P = P.at[:nw, 2].set(trw["level"] + y_rel * trw["roll"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
         aux = dict(y_rel=y_rel, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
         return P, aux
 
@@ -493,7 +497,7 @@ class VehicleModel(eqx.Module):
         return forces, rate
 
     # ================================================================ wheel/rail
-    def _wheel_rail(self, P, Pdot, W_nc, aux, V, t):
+    def _wheel_rail(self, P, Pdot, W_nc, aux, V, dz_dy, dphi_dy):
         """Contact forces on the wheelsets: pose-space wrench (nw, 6) and WheelRailState."""
         p = self.params
         nw = self.n_wheelsets
@@ -552,14 +556,22 @@ class VehicleModel(eqx.Module):
         wrench = jnp.stack([Fx_w.sum(1), Fy_w.sum(1), Fz_w.sum(1), Mx_w.sum(1), My_w.sum(1), Mz_w.sum(1)], axis=1)
         # gyroscopic moments of the spinning wheelset (workless)
         wrench = wrench.at[:, 3].add(M_gyro_x).at[:, 5].add(-p.wheelset.spin_inertia * Omega * roll_rate)
-        # lateral wheel/rail force on the wheel (track frame): normal + creep
-        Y = -Qpos * jnp.tan(delta) * jnp.array([1.0, -1.0], r.dtype) + Fy_w
+        # lateral wheel/rail force on the wheel (track frame): normal + creep.  The total
+        # lateral normal force of a wheelset follows from virtual work on the constraint
+        # (the normal forces do no work): Y_n = F_z dz/dy + M_x dphi/dy; it is split between
+        # the wheels as -Q_L tan d_L + c and Q_R tan d_R + c with a common correction c.
+        Yn_split = -Qpos * jnp.tan(delta) * jnp.array([1.0, -1.0], r.dtype)
+        Yn_total = Fz * dz_dy + Mx * dphi_dy
+        corr = (Yn_total - Yn_split.sum(1)) / 2
+        Y_h = Yn_split + corr[:, None] + Fy_w
+        # report Y in the (rolled) rail plane, as measured: Y = Y_h cos(phi_t) + Q sin(phi_t)
+        phi_t = trw["roll"][:, None]
+        Y = Y_h * jnp.cos(phi_t) + Qpos * jnp.sin(phi_t)
         wr = WheelRailState(Q=Q, Y=Y, N=N, xi=xi, eta=eta, spin=spin, Fx=cf.Fx, Fy=cf.Fy, Mz=cf.Mz,
                             contact_angle=delta,
                             wheel_contact=jnp.stack([cl.wheel_contact_left, cr.wheel_contact_right], axis=1),
                             rail_contact=jnp.stack([cl.rail_contact_left, cr.rail_contact_right], axis=1),
                             a=hz.a, b=hz.b, wear_number=cf.wear_number, y_rel=y_rel)
-        del t
         return wrench, wr
 
     # ================================================================ rhs
@@ -602,7 +614,10 @@ class VehicleModel(eqx.Module):
         inert = geo["inertia"]
         W_nc = W_nc.at[:, 1].add(-inert[:, 1] * V ** 2 * kap_b)
         W_nc = W_nc.at[:, 5].add(-inert[:, 5] * V ** 2 * tr0["curvature_ds"])
-        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, t)
+        # constraint slopes dz/dy, dphi/dy of every wheelset (each pose depends on its own y)
+        e_y = jnp.zeros_like(q).at[self.layout.select(body_kind="wheelset", dof="y", kind="position")].set(1.0)
+        slopes = pose_jvp(e_y, jnp.zeros_like(s))
+        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3])
         W = W_nc.at[:nw].add(wrench)
         # map pose-space forces to the coordinates (constraint included)
         (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, jnp.zeros_like(s)), q)(W)
