@@ -25,10 +25,15 @@ import platform
 import sys
 import time
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
-import numpy as np
+# Batched LAPACK (eig) under XLA's multi-threaded Eigen pool hung this script three times
+# at 1000 designs on the 2-core machine (idle CPUs, JAX-NOTES pitfall 6); single-threaded
+# Eigen ran it through.  Set before jax is imported.
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+
+import equinox as eqx  # noqa: E402
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 import jaxrail  # noqa: E402,F401
@@ -144,7 +149,7 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     a = p.parse_args()
     n = a.designs or (100 if a.quick else 1000)
-    res = {"machine": platform.platform(), "cpu_count": os.cpu_count(), "jax": jax.__version__,
+    res = {"machine": platform.platform(), "xla_flags": os.environ.get("XLA_FLAGS", ""), "cpu_count": os.cpu_count(), "jax": jax.__version__,
            "dtype": str(jnp.result_type(float)), "cpu": run(n, a.speeds if not a.quick else 20, 1 if a.quick else a.repeats)}
     res.update({k: res["cpu"][k] for k in ("rootlocus_ratio_vs_eigvals", "critical_speeds_per_s", "grad_cost_ratio",
                                            "bisection_ratio")})
