@@ -249,6 +249,13 @@ class VehicleModel(eqx.Module):
         ])
         return cg, inertia
 
+    def coordinate_inertia(self) -> Array:
+        """Diagonal inertia [kg or kg m^2] of each generalised coordinate, in layout order
+        (the mass matrix of `rhs`, which is diagonal)."""
+        _, inertia = self._static_geometry()
+        bi, pi = self._q_index()
+        return inertia[bi, pi]
+
     def _q_index(self):
         """Static map from reduced coordinates to pose entries: (body index, pose index)."""
         names = self.body_names
