@@ -23,6 +23,8 @@ The channels are independent (no cross-spectra are modelled).
 
 from __future__ import annotations
 
+import abc
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -68,8 +70,9 @@ class Spectrum(eqx.Module):
         _check_channel(channel)
         return self._psd(channel, jnp.asarray(omega, dtype=jnp.result_type(float, omega)))
 
+    @abc.abstractmethod
     def _psd(self, channel: str, omega: Array) -> Array:
-        raise NotImplementedError
+        """The model's PSD formula (each spectrum family implements it)."""
 
     def psd_f(self, channel: str, f: ArrayLike) -> Array:
         """The same PSD per cycles: S_f(f) = 2 pi S(2 pi f) in m^2/(1/m), f [1/m] (one-sided)."""

@@ -21,6 +21,8 @@ stability function accepts them.  Their analytic critical speeds are
 
 from __future__ import annotations
 
+import abc
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -80,8 +82,9 @@ class _IdealisedModel(eqx.Module):
         """The trivial equilibrium (all zeros)."""
         return jnp.zeros(4, dtype=jnp.result_type(self.mass))
 
-    def _coefficients(self):  # (n_creep_y, lateral damping factor, yaw damping factor J)
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _coefficients(self):
+        """(creep multiplicity n, yaw creep-damping coefficient J) of the configuration."""
 
     def rhs(self, t: ArrayLike, x: Float[Array, " 4"], args: RunInputs) -> Float[Array, " 4"]:
         """dx/dt for x = [y, psi, y', psi'] (SI units; args from `inputs`)."""

@@ -453,8 +453,8 @@ class VehicleModel(eqx.Module):
         sm = p.smoothing
         pr, se = p.primary, p.secondary
         dt = d["prim"].dtype
-        nb, nw = self.n_bogies, self.n_wheelsets
-        fac_p = jnp.repeat(p.primary_factor.reshape(-1), 1)                       # (2 nw,) [ws, side]
+        nb = self.n_bogies
+        fac_p = p.primary_factor.reshape(-1)                                      # (2 nw,) [ws, side]
         # primary bushings
         k_p = jnp.stack([pr.kx, pr.ky, pr.kz])
         c_p = jnp.stack([pr.cx, pr.cy, jnp.zeros((), dt)])
@@ -500,7 +500,6 @@ class VehicleModel(eqx.Module):
         if f_yaw is not None:
             forces["yaw"] = f_yaw
         rate = jnp.concatenate(rates) if rates else jnp.zeros((0,), dt)
-        del nw
         return forces, rate
 
     # ================================================================ wheel/rail
