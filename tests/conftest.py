@@ -6,8 +6,47 @@ again in the full suite here).  Single-threaded Eigen avoids it; the flag must b
 before the first computation, which is why it lives here (notebook kernels inherit it).
 """
 
+import gc
 import os
+
+import pytest
 
 _FLAG = "--xla_cpu_multi_thread_eigen=false"
 if _FLAG not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_executables():
+    """Drop every compiled XLA executable after each test module.
+
+    Each XLA:CPU executable holds a few memory mappings of JIT-compiled code; the full suite
+    compiles thousands of programs and, in one process, passed the kernel's default
+    ``vm.max_map_count`` (65 530) inside ``tests/test_stability.py``, where the next compile
+    segfaulted (measured: 61 838 mappings on entering that module).  Clearing the caches
+    between modules keeps the peak near that of the largest single module (~15 000).
+    """
+    yield
+    import jax
+
+    _PEAK_MAPPINGS[0] = max(_PEAK_MAPPINGS[0], _memory_mappings())
+    jax.clear_caches()
+    gc.collect()
+
+
+_PEAK_MAPPINGS = [0]
+
+
+def _memory_mappings() -> int:
+    try:
+        with open(f"/proc/{os.getpid()}/maps") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux
+        return 0
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _PEAK_MAPPINGS[0]:
+        terminalreporter.write_line(
+            f"peak memory mappings at a module end: {_PEAK_MAPPINGS[0]} (vm.max_map_count default 65530)"
+        )
