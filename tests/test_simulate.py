@@ -78,32 +78,44 @@ def test_decay_below_and_limit_cycle_above_critical_speed(hunting_model):
 
 
 def test_curving_quasi_static_balance(hunting_model):
-    """R1200 m, no cant, 50 m/s (a = 2.08 m/s^2, cant deficiency 319 mm): in the body the
-    rails carry the whole centripetal force M v^2/R, shared by the four wheelsets, and the
-    wheelsets sit toward the outer rail.  Measured +7.4 % (preset yaw dampers; +5.0 % with
-    20 kN s/m).  Suspected cause (the linear table's contact angle
-    atan(0.3) puts the load transfer dQ tan(delta) into Y but not into the equations of
-    motion, see the report); with 80 mm cant the model gives 2.10 M instead of
-    M (v^2/R - g h/e) = 1.56 M, so the check uses h = 0 until the model's cant is fixed."""
+    """R1200 m at 50 m/s, without cant (a = 2.083 m/s^2, cant deficiency 319 mm) and with
+    80 mm cant: in steady state the rails carry the centripetal force of every body, so
+    sum_i SumY_i = M (v^2/R cos(phi_t) + g sin(phi_t)) in the rail plane (phi_t = -h/e).
+
+    Y contains the creep forces, the lateral components of the normal forces by virtual
+    work on the constraint (including the vertical and roll parts of the creep forces,
+    whose tangent planes are tilted by the contact angle: with this table's 0.29 rad they
+    were 0.22 M, the earlier -10 % gap) and the flange spring.  Measured after 5 s:
+    +3e-4 without cant, +1e-4 with cant (the residual is the remaining slow settling,
+    |q''| ~ 1e-3 m/s^2); the tolerance is 2e-3.
+
+    Per bogie the trailing wheelset carries more than the leading one (41.5 vs 16.8 kN
+    without cant): both wheelsets sit 2.5-5.6 mm outward, far beyond the pure-rolling
+    offset r0 b/(lambda R) = 0.9 mm, so the longitudinal creep forces yaw them nose-in and
+    the bogie's yaw balance a (Y_trail - Y_lead) = sum M_z,creep shifts the lateral force
+    to the trailing axle (tread contact only; no flange contact at 9 mm)."""
     m = eqx.tree_at(lambda m: m.params.yaw_damper.damper.damping, hunting_model, 4.9e6)  # the preset's
     v, R = 50.0, 1200.0
-    trk = jr.track.curve(R, 0.0, length=400.0, transition=60.0, start=10.0, direction="left")
-    sol = _run_a(m, trk, v)
-    assert int(sol.status) == SUCCESS
-    ts = np.asarray(sol.ts)
-    win = ts >= 5.0                                     # circular body from t = 1.4 s
-    Ys = [np.asarray(sol.signal(f"wheelset{i}_sum_Y"))[win].mean() for i in range(4)]
     M = float(m.params.total_mass)
-    a = float(jr.track.track_plane_acceleration(1 / R, 0.0, v))
-    np.testing.assert_allclose(a, v ** 2 / R, rtol=1e-12)
-    np.testing.assert_allclose(sum(Ys), M * a, rtol=0.10)
-    assert all(0.1 * M * a < y < 0.5 * M * a for y in Ys)      # every wheelset carries a share
-    # carbody lateral acceleration (track frame incl. V^2 kappa) is the centripetal one
-    np.testing.assert_allclose(np.asarray(sol.signal("carbody_middle_ay"))[win].mean(), a, rtol=0.01)
-    # the wheelsets move outward (toward the right/outer rail, -y) and sit still
-    for name in ("wheelset0_y", "wheelset3_y"):
-        y = np.asarray(sol.signal(name))[win]
-        assert y.mean() < -1e-3 and np.ptp(y) < 0.1 * abs(y.mean())   # settling: measured 3 %
+    e = float(jr.track.RAIL_DISTANCE)
+    for cant in (0.0, 0.08):
+        trk = jr.track.curve(R, cant, length=400.0, transition=60.0, start=10.0, direction="left")
+        sol = _run_a(m, trk, v)
+        assert int(sol.status) == SUCCESS
+        ts = np.asarray(sol.ts)
+        win = ts >= 5.0                                     # circular body from t = 1.4 s
+        Ys = [np.asarray(sol.signal(f"wheelset{i}_sum_Y"))[win].mean() for i in range(4)]
+        phi_t = -np.arcsin(cant / e)
+        a_plane = v ** 2 / R * np.cos(phi_t) + 9.81 * np.sin(phi_t)
+        np.testing.assert_allclose(sum(Ys) / M, a_plane, rtol=2e-3)
+        assert all(0.05 * M * a_plane < y < 0.5 * M * a_plane for y in Ys)    # each carries a share (min 9 %)
+        assert Ys[1] > Ys[0] and Ys[3] > Ys[2]               # trailing > leading (see the docstring)
+        # carbody lateral acceleration (horizontal, incl. V^2 kappa) is the centripetal one
+        np.testing.assert_allclose(np.asarray(sol.signal("carbody_middle_ay"))[win].mean(), v ** 2 / R, rtol=0.01)
+        # the wheelsets move outward (toward the right/outer rail, -y) and sit still
+        for name in ("wheelset0_y", "wheelset3_y"):
+            y = np.asarray(sol.signal(name))[win]
+            assert y.mean() < -1e-3 and np.ptp(y) < 0.1 * abs(y.mean())   # settling: measured 3 %
 
 
 def test_vmap_64_equals_loop_and_blow_up_is_flagged(hunting_model):

@@ -503,8 +503,11 @@ class VehicleModel(eqx.Module):
         return forces, rate
 
     # ================================================================ wheel/rail
-    def _wheel_rail(self, P, Pdot, W_nc, aux, V, dz_dy, dphi_dy):
-        """Contact forces on the wheelsets: pose-space wrench (nw, 6) and WheelRailState."""
+    def _wheel_rail(self, P, Pdot, W_nc, aux, V, dz_dy, dphi_dy, f_flange_sides):
+        """Contact forces on the wheelsets: pose-space wrench (nw, 6) and WheelRailState.
+
+        ``f_flange_sides`` = (left, right) magnitudes [N] of the flange safety spring (already
+        in ``W_nc``), only for the reported Y."""
         p = self.params
         nw = self.n_wheelsets
         cs = p.contact
@@ -566,10 +569,15 @@ class VehicleModel(eqx.Module):
         # lateral normal force of a wheelset follows from virtual work on the constraint
         # (the normal forces do no work): Y_n = F_z dz/dy + M_x dphi/dy; it is split between
         # the wheels as -Q_L tan d_L + c and Q_R tan d_R + c with a common correction c.
+        # The normal forces balance the vertical force and roll moment of everything else,
+        # the creep forces' own vertical and roll parts included (the tangent planes are
+        # tilted by the contact angles), so those reach Y through the constraint as well.
         Yn_split = -Qpos * jnp.tan(delta) * jnp.array([1.0, -1.0], r.dtype)
-        Yn_total = Fz * dz_dy + Mx * dphi_dy
+        Yn_total = (Fz + Fz_w.sum(1)) * dz_dy + (Mx + Mx_w.sum(1)) * dphi_dy
         corr = (Yn_total - Yn_split.sum(1)) / 2
-        Y_h = Yn_split + corr[:, None] + Fy_w
+        # the flange safety spring is a rail force on the flanging wheel (left for y_rel > 0)
+        Y_flange = -jnp.stack([f_flange_sides[0], -f_flange_sides[1]], axis=1)
+        Y_h = Yn_split + corr[:, None] + Fy_w + Y_flange
         # report Y in the (rolled) rail plane, as measured: Y = Y_h cos(phi_t) + Q sin(phi_t)
         phi_t = trw["roll"][:, None]
         Y = Y_h * jnp.cos(phi_t) + Qpos * jnp.sin(phi_t)
@@ -609,7 +617,10 @@ class VehicleModel(eqx.Module):
         forces, internal_rate = self._element_forces(d, dd, internal, geo)
         # flange safety spring on the wheelset shift relative to the rails (pose-space y)
         cs = p.contact
-        f_flange = cs.flange_stiffness * dead_band(aux["y_rel"], cs.flange_clearance, p.smoothing.clearance)
+        sm = p.smoothing
+        f_flange_sides = (cs.flange_stiffness * softplus(aux["y_rel"] - cs.flange_clearance, sm.clearance),
+                          cs.flange_stiffness * softplus(-aux["y_rel"] - cs.flange_clearance, sm.clearance))
+        f_flange = f_flange_sides[0] - f_flange_sides[1]      # = k_f dead_band(y_rel)
         (W_el,) = kin_vjp(forces)
         W_nc = -W_el                                                  # non-contact pose forces
         W_nc = W_nc.at[:nw, 1].add(-f_flange)
@@ -623,7 +634,7 @@ class VehicleModel(eqx.Module):
         # constraint slopes dz/dy, dphi/dy of every wheelset (each pose depends on its own y)
         e_y = jnp.zeros_like(q).at[self.layout.select(body_kind="wheelset", dof="y", kind="position")].set(1.0)
         slopes = pose_jvp(e_y, jnp.zeros_like(s))
-        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3])
+        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3], f_flange_sides)
         W = W_nc.at[:nw].add(wrench)
         # map pose-space forces to the coordinates (constraint included)
         (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, jnp.zeros_like(s)), q)(W)
