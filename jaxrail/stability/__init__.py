@@ -9,8 +9,9 @@ Sign convention: damping ratio ζ = −Re λ/|λ| (positive = damped).
 """
 
 from jaxrail.stability.critical_speed import (CS_FALLBACK, CS_NEWTON, CS_NO_CROSSING, CS_NONFINITE,
-                                              CS_NOT_CONVERGED, CS_UNSTABLE_AT_LOWER, STATUS, CriticalSpeed,
-                                              critical_speed, hopf_margin)
+                                              CS_NOT_CONVERGED, CS_UNSTABLE_AT_LOWER, LINEARIZATIONS, STATUS,
+                                              CriticalSpeed, SpeedExpansion, critical_speed, hopf_margin,
+                                              speed_expansion)
 from jaxrail.stability.equilibrium import Equilibrium, equilibrium
 from jaxrail.stability.linearize import LATERAL_DOFS, equivalent_clearance_stiffness, lateral_indices, linearize
 from jaxrail.stability.modes import (HUNTING_KINDS, KINDS, Modes, classify, damping_ratio, eig, frequency,
@@ -23,4 +24,4 @@ __all__ = ["equilibrium", "Equilibrium", "linearize", "lateral_indices", "equiva
            "min_damping_ratio", "KINDS", "HUNTING_KINDS", "root_locus", "RootLocus", "track_modes", "thmm",
            "velocity_jump", "with_conicity", "critical_speed", "CriticalSpeed", "hopf_margin", "STATUS",
            "CS_NEWTON", "CS_FALLBACK", "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED",
-           "CS_NONFINITE"]
+           "CS_NONFINITE", "speed_expansion", "SpeedExpansion", "LINEARIZATIONS"]

@@ -56,6 +56,8 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
         if speed is None:
             raise ValueError("linearize: give speed [m/s] or args")
         check_speed(speed)
+        if isinstance(speed, (int, float, np.ndarray, np.generic)):
+            speed = jnp.asarray(speed, dtype=jnp.result_type(float))   # traced, not static: no recompiles
         args = model.inputs(speed)
     idx = state_indices(model, states)
     return _linearize(model, args, x_eq, tuple(int(i) for i in idx))

@@ -281,6 +281,8 @@ def modes(model, speed, x_eq=None, *, args=None, states=None) -> Modes:
     idx = state_indices(model, states)
     if args is None:
         check_speed(speed)
+        if isinstance(speed, (int, float, np.ndarray, np.generic)):
+            speed = jnp.asarray(speed, dtype=jnp.result_type(float))   # traced, not static: no recompiles
         args = model.inputs(speed)
     return _modes(model, args, x_eq, tuple(int(i) for i in idx))
 

@@ -80,7 +80,9 @@ def with_conicity(model, conicity):
                 y_max = float(np.max(np.abs(np.asarray(t.y))))
             except Exception:
                 y_max = 0.020
-            return ContactTable.from_conicity(conicity, r0=t.r0_left, n=int(t.y.shape[-1]), y_max=y_max)
+            # a fixed (static) name, so that tables of different conicities share compiled code
+            return ContactTable.from_conicity(conicity, r0=t.r0_left, n=int(t.y.shape[-1]), y_max=y_max,
+                                              name="linear conicity")
 
         tables = model.contact
         repl = tuple(new(t) for t in tables) if isinstance(tables, (tuple, list)) else new(tables)
