@@ -254,22 +254,36 @@ def _rtsafe_roll(f_and_df, phi0: Array, iterations: int, bracket: float) -> Arra
     leaves the bracket or does not halve the step before last (kinks of f where the
     contact branch switches would otherwise make Newton cycle).  ``f_and_df(φ)``
     returns (f, df/dφ).
-    """
 
-    def body(_, state):
-        phi, lo, hi, dx_old = state
+    Stops as soon as the Newton correction is below ``16 eps`` rad (f is a difference of
+    gaps of order 0.5 m, so that is its rounding level) or after ``iterations``
+    evaluations; under ``vmap`` the loop runs until every lane has converged.  A Newton
+    step that lands on a bracket end (``f = 0`` exactly makes that end the iterate
+    itself) is accepted: rejecting it, as a strict bracket test does, restarts
+    bisection from the far end of the initial bracket.
+    """
+    dtype = jnp.result_type(phi0)
+    xtol = 16.0 * jnp.finfo(dtype).eps
+
+    def body(state):
+        phi, lo, hi, dx_old, k, _ = state
         f, df = f_and_df(phi)
         neg = f < 0
         lo, hi = jnp.where(neg, phi, lo), jnp.where(neg, hi, phi)
         dx = f / df
         newton = phi - dx
-        use_newton = (jnp.isfinite(newton) & (newton > lo) & (newton < hi)
+        use_newton = (jnp.isfinite(newton) & (newton >= lo) & (newton <= hi)
                       & (jnp.abs(2.0 * dx) <= jnp.abs(dx_old)))
+        done = use_newton & (jnp.abs(dx) <= xtol)
         return (jnp.where(use_newton, newton, 0.5 * (lo + hi)), lo, hi,
-                jnp.where(use_newton, dx, 0.5 * (hi - lo)))
+                jnp.where(use_newton, dx, 0.5 * (hi - lo)), k + 1, done)
 
-    init = (phi0, phi0 - bracket, phi0 + bracket, jnp.asarray(4.0 * bracket, phi0.dtype))
-    return jax.lax.fori_loop(0, iterations, body, init)[0]
+    def cond(state):
+        return (state[4] < iterations) & ~state[5]
+
+    init = (phi0, phi0 - bracket, phi0 + bracket, jnp.asarray(4.0 * bracket, dtype),
+            jnp.zeros((), jnp.int32), jnp.zeros((), bool))
+    return jax.lax.while_loop(cond, body, init)[0]
 
 
 def _soft_side(side: _Side, y: Array, phi: Array, eps: float):
