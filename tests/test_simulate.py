@@ -27,7 +27,7 @@ from jaxrail.vehicle.presets import high_speed_car
 
 T_A = 6.0            # the shared lateral program: 6 s, save every 10 ms
 SAVE_A = 0.01
-STEPS_A = 6144       # its step budget (bucket of 6001), passed explicitly by shorter runs
+STEPS_A = 6144       # its step budget (>= 3001 steps of the 2 ms default), passed explicitly by shorter runs
 WHERE = lambda m: (m.params.yaw_damper.damper.damping, m.params.primary.cy)  # noqa: E731
 
 
@@ -200,8 +200,10 @@ def test_solution_api_and_validation():
     assert isinstance(a, Solution) and int(a.status) == SUCCESS and int(b.status) == SUCCESS
     assert a.ys.shape == (201, 4) and a.state("wheelset0.y").shape == (201,)
     np.testing.assert_array_equal(a.signal("wheelset0.y"), a.ys[:, 0])
-    np.testing.assert_allclose(np.asarray(a.ys), np.asarray(b.ys), rtol=1e-4, atol=1e-7)
-    assert int(a.num_steps) == 1000 and a.message == "success"
+    # default dt = 2 ms: the 5 ms save points fall between steps (cubic Hermite dense output);
+    # largest deviation 1.5e-4 relative, in the velocities of the first 10 ms transient
+    np.testing.assert_allclose(np.asarray(a.ys), np.asarray(b.ys), rtol=3e-4, atol=1e-7)
+    assert int(a.num_steps) == 500 and a.message == "success"
     with pytest.raises(KeyError):
         a.signal("nonexistent")
     assert CONTACT_LOST == 4
@@ -210,8 +212,10 @@ def test_solution_api_and_validation():
 @pytest.mark.slow
 def test_fixed_step_default_vs_tight_adaptive_on_irregular_track():
     """Full high-speed car, 300 km/h, German low irregularities, 20 s: the default (RK4,
-    dt = 1 ms) against Dopri5 at rtol 1e-9 (development run: relative RMS error 1.3e-5
-    carbody ay, 2.9e-5 carbody az, 3.3e-4 frame ay)."""
+    dt = 2 ms, saved every 5 ms through the dense output) against Dopri5 at rtol 1e-9
+    (development runs, relative RMS error carbody ay / az / frame ay: 1.8e-4 / 2.0e-4 /
+    4.8e-3 at 2 ms; 1.2e-5 / 3.3e-5 / 3.0e-4 at 1 ms; 4.9e-4 / 3.1e-4 / 1.2e-2 at 2.5 ms,
+    which fails the 1 % criterion: 2 ms is the largest round step that passes)."""
     p = high_speed_car()
     m = jr.VehicleModel(p, ContactTable.from_conicity(0.18, r0=0.43), config="full")
     trk = jr.track.straight(irregularity=jr.track.irregularity("german-low", 2000.0, seed=0))

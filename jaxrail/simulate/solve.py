@@ -1,17 +1,18 @@
 """`simulate`: one time-domain run of a vehicle model on diffrax.
 
-    sol = simulate(model, track, speed, t_final)            # RK4, dt = 1 ms, save every 5 ms
+    sol = simulate(model, track, speed, t_final)            # RK4, dt = 2 ms, save every 5 ms
     sol.signal("carbody_front_ay"), sol.status
 
 Solvers (``solver=``, or any diffrax solver instance):
 
 * ``"rk4"`` (default): classical 4th-order Runge-Kutta with a constant step ``dt``
   (a diffrax `AbstractERK` with the classical tableau).  Fixed steps batch without
-  lock-step waste under `vmap`; the default dt = 1 ms is within RK4's stability limit
-  (|lambda| dt <= 2.8) for the presets above ~10 m/s (|lambda|max ~ 270-730 1/s of the
-  high-speed car's linearisation at 20-120 m/s, ~1800-3200 1/s at 5 m/s: use a smaller dt
-  or the implicit solver at low speed; fixed-step RK4 beyond its limit can give bounded
-  but wrong answers, see docs/simulate.md).
+  lock-step waste under `vmap`.  The default dt = 2 ms is the largest step that keeps the
+  full high-speed car within 1 % RMS of a tight adaptive reference (frame ay 4.8e-3 at
+  300 km/h; 2.5 ms gave 1.2e-2) and within RK4's stability limit (|lambda| dt <= 2.8:
+  |lambda|max 270-830 1/s at 40-125 m/s, up to ~1500 1/s at 20 m/s with the S1002 table,
+  ~1800-3200 1/s at 5 m/s).  Below ~25 m/s use dt = 1 ms or less, or the implicit solver;
+  fixed-step RK4 beyond its limit can give bounded but wrong answers (docs/simulate.md).
 * ``"tsit5"``, ``"dopri5"``, ``"dopri8"``, ``"bosh3"``, ``"heun"``: explicit; adaptive
   (PID controller, ``rtol``/``atol``) unless ``stepsize="fixed"``.
 * ``"kvaerno3"``, ``"kvaerno4"``, ``"kvaerno5"``: implicit (ESDIRK, stiff creep at low
@@ -145,22 +146,30 @@ def _min_wheel_load(sig: dict[str, Array]) -> Array:
     return jnp.min(jnp.stack(qs)) if qs else jnp.asarray(jnp.inf)
 
 
-def _save_fn(model, cfg: _Config):
+def _prepared_kw(model):
+    """``{"prepared": model.prepare()}`` for models whose rhs accepts it (parameter-only
+    work done once per run instead of once per call), else ``{}``."""
+    if hasattr(model, "prepare") and "prepared" in inspect.signature(model.rhs).parameters:
+        return {"prepared": model.prepare()}
+    return {}
+
+
+def _save_fn(model, cfg: _Config, kw):
     has_signals = hasattr(model, "signals")
 
     def fn(t, y, args):
         out: dict[str, Array] = {}
-        sig = model.signals(t, y, args) if has_signals else {}
+        sig = model.signals(t, y, args, **kw) if has_signals else {}
         if cfg.outputs is not None:
             if not has_signals:
                 raise ValueError("simulate: this model has no signals(); use outputs=None")
             if cfg.outputs in ("all", "signals"):
                 out.update(sig)
                 if cfg.outputs == "all":
-                    out.update(_wheel_rail_outputs(model.wheel_rail(t, y, args)))
+                    out.update(_wheel_rail_outputs(model.wheel_rail(t, y, args, **kw)))
             else:
                 need_wr = any(n not in sig for n in cfg.outputs)
-                extra = _wheel_rail_outputs(model.wheel_rail(t, y, args)) if need_wr else {}
+                extra = _wheel_rail_outputs(model.wheel_rail(t, y, args, **kw)) if need_wr else {}
                 for n in cfg.outputs:
                     if n in sig:
                         out[n] = sig[n]
@@ -187,9 +196,10 @@ def _solve(model, args, x0, t1, dt, rtol, atol, dtmin, save_ts, cfg: _Config) ->
                                        force_dtmin=False)
     else:
         controller = dfx.ConstantStepSize()
-    term = dfx.ODETerm(lambda t, y, a: model.rhs(t, y, a))
+    kw = _prepared_kw(model)
+    term = dfx.ODETerm(lambda t, y, a: model.rhs(t, y, a, **kw))
     sol = dfx.diffeqsolve(term, cfg.solver, jnp.zeros((), dtype), t1, jnp.asarray(dt, dtype), x0, args=args,
-                          saveat=dfx.SaveAt(ts=ts, fn=_save_fn(model, cfg)), stepsize_controller=controller,
+                          saveat=dfx.SaveAt(ts=ts, fn=_save_fn(model, cfg, kw)), stepsize_controller=controller,
                           max_steps=cfg.max_steps, throw=False,
                           progress_meter=dfx.TextProgressMeter() if cfg.progress else dfx.NoProgressMeter())
     saved = sol.ys
@@ -211,7 +221,7 @@ _solve_jit = eqx.filter_jit(_solve)
 
 
 def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0: ArrayLike | None = None,
-             s0: ArrayLike = 0.0, solver: str | dfx.AbstractSolver = "rk4", dt: float = 1e-3,
+             s0: ArrayLike = 0.0, solver: str | dfx.AbstractSolver = "rk4", dt: float = 2e-3,
              stepsize: str | None = None, rtol: float = 1e-6, atol: float = 1e-8, dtmin: float = 1e-9,
              saveat: float | ArrayLike | None = 0.005, outputs: str | Sequence[str] | None = "signals",
              save_states: bool = True, max_steps: int | None = None, divergence_limit: float = 1e3,
@@ -229,13 +239,15 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         s0: distance [m] of the carbody centre along the track at t = 0.
         solver: name (``"rk4"`` default, ``"tsit5"``, ``"dopri5"``, ``"kvaerno5"``, ...) or a
             diffrax solver instance.
-        dt: constant step [s] (fixed-step) or initial step (adaptive).  Default 1 ms.
+        dt: constant step [s] (fixed-step) or initial step (adaptive).  Default 2 ms (see
+            above: accuracy and stability limits; use <= 1 ms below ~25 m/s).
         stepsize: ``"fixed"``, ``"adaptive"`` or None (fixed for rk4/euler, adaptive for the
             others).
         rtol, atol: PID-controller tolerances (adaptive); states are SI (m, rad, m/s) and
             damper forces in kN.
         dtmin: smallest adaptive step [s]; below it the run stops with status 2.
-        saveat: save interval [s] (default 5 ms, on the step grid for dt = 1 ms) or a 1-D
+        saveat: save interval [s] (default 5 ms; between steps the cubic Hermite dense output,
+            measured as accurate as on-grid saving at dt = 2 ms) or a 1-D
             array of save times in [0, t_final].
         outputs: ``"signals"`` (default: every `VehicleModel.signals` entry), ``"all"``
             (the signals plus ``wheel{i}_{left,right}_{N,xi,eta,spin,Fx,Fy,Mz,contact_angle,

@@ -39,7 +39,7 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxrail._smooth import softplus
 from jaxrail.contact.creep import CreepLaw, Polach
 from jaxrail.contact.hertz import hertz_ellipse
-from jaxrail.contact.table import INTERPOLATED_FIELDS, ContactTable, _evaluate_uniform
+from jaxrail.contact.table import INTERPOLATED_FIELDS, ContactPoint, ContactTable, _evaluate_uniform
 from jaxrail.vehicle.elements import (bilinear_damper_force, bilinear_damper_velocity, dead_band,
                                       dead_band_potential, progressive_stop_force, progressive_stop_potential,
                                       rotation_matrix)
@@ -275,16 +275,20 @@ class VehicleModel(eqx.Module):
         ts = jax.vmap(args.track)(jnp.atleast_1d(s))
         return {k: jnp.reshape(getattr(ts, k), jnp.shape(s)) for k in names}
 
-    def _contact_at(self, y_left: Array, y_right: Array):
-        """Contact quantities of every wheelset: left fields at y_left, right at y_right."""
+    def _contact_at(self, y_left: Array, y_right: Array, values: Array):
+        """Contact quantities of every wheelset: left fields at y_left, right at y_right.
+
+        ``values``: the table's interpolated fields stacked once (`prepare`); the same
+        spline evaluation as `ContactTable.at`."""
         tab = self.contact
+        at = lambda yg, v, m, y: ContactPoint(*_evaluate_uniform(yg, v, m, jnp.asarray(y, yg.dtype)))  # noqa: E731
         if self.per_wheelset_tables:
-            cl = jax.vmap(lambda t, y: t.at(y))(tab, y_left)
-            cr = cl if y_right is y_left else jax.vmap(lambda t, y: t.at(y))(tab, y_right)
+            cl = jax.vmap(at)(tab.y, values, tab.spline_m, y_left)
+            cr = cl if y_right is y_left else jax.vmap(at)(tab.y, values, tab.spline_m, y_right)
             r0l, r0r = tab.r0_left, tab.r0_right
         else:
-            cl = tab.at(y_left)
-            cr = cl if y_right is y_left else tab.at(y_right)
+            cl = at(tab.y, values, tab.spline_m, y_left)
+            cr = cl if y_right is y_left else at(tab.y, values, tab.spline_m, y_right)
             r0l = jnp.broadcast_to(tab.r0_left, y_left.shape)
             r0r = jnp.broadcast_to(tab.r0_right, y_left.shape)
         return cl, cr, r0l, r0r
@@ -298,10 +302,13 @@ class VehicleModel(eqx.Module):
             return jax.vmap(one)(tab)
         return one(tab)
 
-    def _poses(self, q: Array, s: Array, args: RunInputs):
+    def _poses(self, q: Array, s: Array, args: RunInputs, geo=None):
         """Body poses (n_bodies, 6) from coordinates q at carbody distance s.
 
-        Also returns the wheelset-relative quantities needed by the contact."""
+        Also returns the wheelset-relative quantities needed by the contact.  ``geo``: the
+        parameter-only quantities of `prepare` (computed here when None)."""
+        if geo is None:
+            geo = self.prepare()
         p = self.params
         nw = self.n_wheelsets
         bi, pi = self._q_index()
@@ -327,12 +334,12 @@ class VehicleModel(eqx.Module):
             yl, yr = y_rel - trw["gauge"] / 2, y_rel + trw["gauge"] / 2
         else:
             yl = yr = y_rel
-        cl, cr, r0l, r0r = self._contact_at(yl, yr)
+        cl, cr, r0l, r0r = self._contact_at(yl, yr, geo["table_values"])
         if self.gauge_irregularity:
             z_tab, roll_tab = (cl.z + cr.z) / 2, (cl.roll + cr.roll) / 2
         else:
             z_tab, roll_tab = cl.z, cl.roll
-        z_tab = z_tab - self._table_height_at_centre()
+        z_tab = z_tab - geo["z0_table"]
         P = P.at[:nw, 2].set(trw["level"] + y_rel * trw["roll"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
         aux = dict(y_rel=y_rel, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
         return P, aux
@@ -438,6 +445,21 @@ class VehicleModel(eqx.Module):
             L0 = jnp.linalg.norm(pc - pf, axis=1)
             out["yaw"] = jnp.linalg.norm(vec, axis=1) - L0
         return out
+
+    def prepare(self) -> dict:
+        """The parts of `rhs` that depend only on the parameters and tables, not on (t, x, args).
+
+        Nominal CGs and inertias, element points, yaw-damper ends, static preloads, the
+        tables' nominal axle heights and their interpolated fields stacked for one spline
+        evaluation.  `rhs`, `signals` and `wheel_rail` compute them when ``prepared`` is None;
+        `jaxrail.simulate` computes them once per run and passes them in (identical results,
+        ~20-40 % less work per call).  Differentiable in the parameters like everything else.
+        """
+        geo = self._geometry()
+        geo["z0_table"] = self._table_height_at_centre()
+        tab = self.contact
+        geo["table_values"] = jnp.stack([getattr(tab, k) for k in INTERPOLATED_FIELDS], axis=-2)
+        return geo
 
     def _geometry(self):
         cg, inertia = self._static_geometry()
@@ -598,18 +620,18 @@ class VehicleModel(eqx.Module):
             return x[-2], x[-1]
         return args.speed_at(t), args.distance_at(t)
 
-    def _evaluate(self, t, x, args):
+    def _evaluate(self, t, x, args, prepared=None):
         """Everything at (t, x): accelerations, internal rates, wheel/rail state, poses."""
         p = self.params
         q, qd, internal = self._split(x)
         V, s = self._speed_distance(t, x, args)
-        geo = self._geometry()
+        geo = self.prepare() if prepared is None else prepared
         nw = self.n_wheelsets
         bi, pi = self._q_index()
 
         # one linearisation of the pose map gives the poses, their rates (incl. the track
         # moving under the vehicle, ds/dt = V) and, transposed, the map of forces to q
-        P, pose_jvp, aux = jax.linearize(lambda q_, s_: self._poses(q_, s_, args), q, s, has_aux=True)
+        P, pose_jvp, aux = jax.linearize(lambda q_, s_: self._poses(q_, s_, args, geo), q, s, has_aux=True)
         Pdot = pose_jvp(qd, V)
         kin = lambda P_: self._kinematics(P_, geo)  # noqa: E731
         d, kin_vjp = jax.vjp(kin, P)
@@ -648,16 +670,21 @@ class VehicleModel(eqx.Module):
         return dict(xdot=jnp.concatenate(rates), wr=wr, P=P, Pdot=Pdot, qdd=qdd, V=V, s=s, aux=aux,
                     forces=forces, d=d, geo=geo)
 
-    def rhs(self, t: ArrayLike, x: Float[Array, " n"], args: RunInputs) -> Float[Array, " n"]:
-        """dx/dt at time t [s] for state x (see `layout`) under running conditions ``args``."""
-        return self._evaluate(t, x, args)["xdot"]
+    def rhs(self, t: ArrayLike, x: Float[Array, " n"], args: RunInputs, *,
+            prepared: dict | None = None) -> Float[Array, " n"]:
+        """dx/dt at time t [s] for state x (see `layout`) under running conditions ``args``.
 
-    def wheel_rail(self, t: ArrayLike, x: Array, args: RunInputs) -> WheelRailState:
+        ``prepared``: optional ``self.prepare()`` computed once outside a loop (same result)."""
+        return self._evaluate(t, x, args, prepared)["xdot"]
+
+    def wheel_rail(self, t: ArrayLike, x: Array, args: RunInputs, *,
+                   prepared: dict | None = None) -> WheelRailState:
         """Wheel/rail forces, creepages and contact positions at (t, x)."""
-        return self._evaluate(t, x, args)["wr"]
+        return self._evaluate(t, x, args, prepared)["wr"]
 
     # ================================================================ outputs
-    def signals(self, t: ArrayLike, x: Array, args: RunInputs) -> dict[str, Array]:
+    def signals(self, t: ArrayLike, x: Array, args: RunInputs, *,
+                prepared: dict | None = None) -> dict[str, Array]:
         """Named output signals at (t, x) (SI units), for `jaxrail.simulate` and metrics.
 
         * ``carbody_{front,middle,rear}_{ay,az}``: carbody floor accelerations [m/s^2] above
@@ -668,7 +695,7 @@ class VehicleModel(eqx.Module):
         * ``wheel{i}_{left,right}_{Y,Q}`` [N], ``wheelset{i}_sum_Y`` [N], ``wheelset{i}_y``
           (relative to the rails) [m], ``wheel{i}_{left,right}_{contact_y,wear_number}``.
         """
-        ev = self._evaluate(t, x, args)
+        ev = self._evaluate(t, x, args, prepared)
         p = self.params
         P, qdd, wr = ev["P"], ev["qdd"], ev["wr"]
         bi, pi = self._q_index()
@@ -711,11 +738,11 @@ class VehicleModel(eqx.Module):
         creep and damping removed it is constant along trajectories (straight, ideal track)."""
         p = self.params
         q, qd, internal = self._split(x)
-        geo = self._geometry()
+        geo = self.prepare()
         bi, pi = self._q_index()
         s = jnp.zeros((), x.dtype)
-        P, aux = self._poses(q, s, args)
-        P0, _ = self._poses(jnp.zeros_like(q), s, args)
+        P, aux = self._poses(q, s, args, geo)
+        P0, _ = self._poses(jnp.zeros_like(q), s, args, geo)
         d = self._kinematics(P, geo)
         sm = p.smoothing
         pr, se = p.primary, p.secondary
