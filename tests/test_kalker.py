@@ -117,6 +117,15 @@ def test_fast_path_matches_exact(scheme):
         np.testing.assert_allclose(traced(g, nu), ex, rtol=1e-10)
         if nu != 0.0:  # concrete nu: the table pre-combined in nu
             np.testing.assert_allclose(np.stack(kalker_coefficients(g, nu, scheme=scheme)), ex, rtol=1e-10)
+    # batches entirely inside the table skip the asymptotic branch (lax.cond); entirely
+    # outside, only the asymptotes are used: both give the same numbers as the mixed batch
+    for part in (g[(g >= 0.1) & (g <= 10.0)], g[(g < 0.1) | (g > 10.0)]):
+        np.testing.assert_allclose(traced(part, 0.28), exact(part, 0.28), rtol=1e-10)
+        # elementwise, so the gradient of the sum is the per-contact derivative (no vmap: the
+        # cond stays a cond)
+        d_fast = jax.grad(lambda x: kalker_coefficients(x, 0.28, scheme=scheme)[2].sum())(part)
+        d_exact = jax.grad(lambda x: kalker_coefficients(x, 0.28, scheme=scheme, method="exact")[2].sum())(part)
+        np.testing.assert_allclose(d_fast, d_exact, rtol=1e-6)
     # derivatives of the fast path: test_gradient_and_vmap (AD vs central differences) and
     # test_smooth_across_nodes_and_edges (no kinks) run on it, as it is the default
 

@@ -466,8 +466,18 @@ def _kalker_fast(g, nu, *, scheme, nu_value):
     if scheme == "contact":
         p = [1.0 / pk for pk in p]
     inside = (g >= 0.1) & (g <= 10.0)
-    outside = _outside_fast(g, nu, scheme, dtype)
-    return tuple(jnp.broadcast_to(jnp.where(inside, p[kk], outside[kk]), out_shape) for kk in range(4))
+
+    def with_asymptotes(_):
+        outside = _outside_fast(g, nu, scheme, dtype)
+        return tuple(jnp.broadcast_to(jnp.where(inside, p[kk], outside[kk]), out_shape) for kk in range(4))
+
+    def table_only(_):
+        return tuple(jnp.broadcast_to(p[kk], out_shape) for kk in range(4))
+
+    # Wheel/rail contacts almost never leave 0.1 <= a/b <= 10, and the asymptotic branch
+    # (six exp/log/sqrt per contact) costs about twice the table: skip it unless needed.
+    # Under vmap the cond becomes a select and both branches run, as before.
+    return jax.lax.cond(jnp.all(inside), table_only, with_asymptotes, None)
 
 
 def creep_coefficients(a: ArrayLike, b: ArrayLike, G: ArrayLike, nu: ArrayLike, *, scheme: str = "contact",
