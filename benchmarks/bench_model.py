@@ -68,6 +68,10 @@ def main(argv=None):
     rhsb = eqx.filter_jit(lambda m, xs: jax.vmap(lambda x: m.rhs(0.0, x, args))(xs))
     t_rhs1 = _time(rhs1, model, x, min_time=min_time)
     t_rhsb = _time(rhsb, model, xs, min_time=min_time)
+    # the parameter-only part hoisted out (as jaxrail.simulate does): rhs(..., prepared=)
+    rhsp = eqx.filter_jit(lambda m, xs: jax.vmap(lambda x: m.rhs(0.0, x, args, prepared=m.prepare()))(xs))
+    t_rhsp = _time(rhsp, model, xs, min_time=min_time)
+    t_rhsb2 = _time(rhsb, model, xs, min_time=min_time)      # again, interleaved (shared machine)
 
     jac1 = eqx.filter_jit(lambda m, x: jax.jacfwd(lambda x: m.rhs(0.0, x, args))(x))
     h = jnp.asarray(np.where(np.asarray(lay.kinds) == "internal", 1e-4, 1e-7))
@@ -98,6 +102,8 @@ def main(argv=None):
     rows = [
         ("rhs, batch 1", f"{t_rhs1 * 1e6:.1f} us/eval", f"{1 / t_rhs1:.3g}/s"),
         (f"rhs, batch {batch}", f"{t_rhsb / batch * 1e6:.2f} us/eval", f"{batch / t_rhsb:.3g}/s"),
+        (f"rhs prepared, batch {batch}", f"{t_rhsp / batch * 1e6:.2f} us/eval",
+         f"{batch / t_rhsp:.3g}/s  (plain again: {t_rhsb2 / batch * 1e6:.2f} us)"),
         ("jacfwd, batch 1", f"{t_jac1 * 1e3:.2f} ms", f"{1 / t_jac1:.3g}/s"),
         ("central FD, batch 1", f"{t_fd1 * 1e3:.2f} ms", f"{1 / t_fd1:.3g}/s  (max rel diff {rel:.1e})"),
         (f"jacfwd, {n_designs} designs", f"{t_jacb / n_designs * 1e3:.3f} ms/design", f"{n_designs / t_jacb:.3g}/s"),
@@ -109,6 +115,8 @@ def main(argv=None):
     for r in rows:
         print(f"  {r[0]:<{w}}  {r[1]:>20}  {r[2]}")
     out = dict(n_states=n, rhs_us=t_rhs1 * 1e6, rhs_batch_us=t_rhsb / batch * 1e6, rhs_batch=batch,
+               rhs_prepared_batch_us=t_rhsp / batch * 1e6, rhs_batch_again_us=t_rhsb2 / batch * 1e6,
+               loadavg=os.getloadavg(),
                rhs_per_s_batch=batch / t_rhsb, jacobians_per_s=n_designs / t_jacb, jacobian_single_ms=t_jac1 * 1e3,
                fd_jacobians_per_s=n_designs / t_fdb, jacobian_speedup_vs_fd=t_fdb / t_jacb,
                jacobian_fd_max_rel_diff=rel, n_designs=n_designs, quick=a.quick,

@@ -6,13 +6,21 @@ compilation).  Baseline: scipy.integrate.solve_ivp (RK45, rtol 1e-6, atol 1e-8) 
 jitted rhs for one design.  Writes benchmarks/results/bench_simulate.json.
 
     python benchmarks/bench_simulate.py [--quick] [--batches 1 64 256 1024] [--t-sim 0.5]
+                                        [--float32-batches 256]
+
+The float32 rows run in a subprocess with JAXRAIL_X64=0 (the dtype is process-wide); they
+are stored under "float32" with their largest deviation from the float64 run of the same
+batch (first member, frame ay).  The machine load (os.getloadavg) is recorded.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -46,7 +54,8 @@ def _batch(model, track, n, t_sim, **kw):
     sol = simulate_batch(model, track, 300 / 3.6, t_sim, **args)
     run = time.perf_counter() - t
     return dict(batch=n, wall_s=run, first_call_s=compile_s, throughput=n * t_sim / run,
-                ok=int(np.sum(np.asarray(sol.status) == 0)), steps_max=int(np.max(np.asarray(sol.num_steps))))
+                ok=int(np.sum(np.asarray(sol.status) == 0)), steps_max=int(np.max(np.asarray(sol.num_steps))),
+                frame_ay_member0=np.asarray(sol.signal("frame0_ay_axle0"))[0].tolist())
 
 
 def _scipy(model, track, t_sim):
@@ -69,13 +78,21 @@ def main():
     ap.add_argument("--batches", type=int, nargs="*", default=None)
     ap.add_argument("--t-sim", type=float, default=None)
     ap.add_argument("--adaptive-batches", type=int, nargs="*", default=None)
+    ap.add_argument("--float32-batches", type=int, nargs="*", default=None)
+    ap.add_argument("--child-float32", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.child_float32:
+        model, track = _setup()
+        rows = [_batch(model, track, n, a.t_sim) for n in a.batches]
+        print("JSON" + json.dumps(dict(dtype=str(jnp.result_type(float)), fixed=rows)))
+        return
     batches = a.batches or ([1, 16] if a.quick else [1, 64, 256, 1024])
     ad_batches = a.adaptive_batches if a.adaptive_batches is not None else ([1] if a.quick else [1, 64])
     t_sim = a.t_sim or (0.1 if a.quick else 0.5)
     model, track = _setup()
     dev = jax.devices()[0]
     res = dict(device=f"{dev.platform}:{dev.device_kind}", n_devices=len(jax.devices()), t_sim=t_sim,
+               dt=2e-3, loadavg_start=os.getloadavg(),
                model="high_speed_car full (52 states), Polach, S1002/UIC60, German low, 300 km/h",
                fixed=[], adaptive=[])
     print(f"device {res['device']} x{res['n_devices']}, simulated {t_sim} s per design")
@@ -83,11 +100,26 @@ def main():
     for n in batches:
         r = _batch(model, track, n, t_sim)
         res["fixed"].append(r)
-        print(f"{'RK4 dt=1ms (default)':>22s} {n:6d} {r['wall_s']:9.2f} {r['throughput']:15.2f} {r['ok']:5d}", flush=True)
+        print(f"{'RK4 dt=2ms (default)':>22s} {n:6d} {r['wall_s']:9.2f} {r['throughput']:15.2f} {r['ok']:5d}", flush=True)
     for n in ad_batches:
         r = _batch(model, track, n, t_sim, solver="dopri5", rtol=1e-6, atol=1e-8)
         res["adaptive"].append(r)
         print(f"{'Dopri5 1e-6/1e-8':>22s} {n:6d} {r['wall_s']:9.2f} {r['throughput']:15.2f} {r['ok']:5d}", flush=True)
+    f32 = a.float32_batches if a.float32_batches is not None else ([] if a.quick else [256])
+    if f32:
+        env = dict(os.environ, JAXRAIL_X64="0")
+        cmd = [sys.executable, __file__, "--child-float32", "--t-sim", str(t_sim), "--batches", *map(str, f32)]
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+        child = json.loads([ln for ln in out.splitlines() if ln.startswith("JSON")][0][4:])
+        for r in child["fixed"]:
+            ref = next((q for q in res["fixed"] if q["batch"] == r["batch"]), None)
+            if ref is not None:
+                a64, a32 = np.asarray(ref["frame_ay_member0"]), np.asarray(r["frame_ay_member0"])
+                r["max_abs_dev_frame_ay_vs_f64"] = float(np.max(np.abs(a32 - a64)))
+                r["rms_frame_ay_f64"] = float(np.sqrt(np.mean(a64 ** 2)))
+            print(f"{'RK4 2ms float32':>22s} {r['batch']:6d} {r['wall_s']:9.2f} {r['throughput']:15.2f} {r['ok']:5d}",
+                  flush=True)
+        res["float32"] = child
     sc = _scipy(model, track, t_sim)
     res["scipy_rk45"] = sc
     print(f"{'scipy RK45 1e-6/1e-8':>22s} {1:6d} {sc['wall_s']:9.2f} {sc['throughput']:15.2f}")
@@ -99,6 +131,7 @@ def main():
         hit = [r for r in res["fixed"] if r["batch"] == n]
         res[f"throughput_batch{n}"] = hit[0]["throughput"] if hit else None
     res["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    res["loadavg_end"] = os.getloadavg()
     if dev.platform == "gpu":
         r = _batch(model, track, 16384, t_sim, chunk_size=16384)
         res["gpu_batch16384"] = r
@@ -106,6 +139,8 @@ def main():
     print(f"ratio vs scipy per design (batch 1): {res['ratio_vs_scipy_per_design']:.2f}; best batch: "
           f"{res['ratio_vs_scipy_best_batch']:.2f}; peak RSS {res['peak_rss_MB']:.0f} MB")
     out = Path(__file__).parent / "results" / "bench_simulate.json"
+    for r in res["fixed"] + res["adaptive"] + res.get("float32", {}).get("fixed", []):
+        r.pop("frame_ay_member0", None)
     out.write_text(json.dumps(res, indent=2))
     print(f"wrote {out}")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
+import jax
 import numpy as np
 from jaxtyping import Array
 
@@ -105,6 +106,13 @@ class Solution(eqx.Module):
     def message(self):
         """`status` as text (array of str for a batch)."""
         return status_message(self.status)
+
+    def member(self, i: int) -> "Solution":
+        """Run ``i`` of a batched Solution (from `simulate_batch` or ``vmap(simulate)``,
+        every array with the population axis first)."""
+        if np.ndim(self.status) == 0:
+            raise ValueError("Solution.member: this Solution is a single run, not a batch")
+        return jax.tree.map(lambda a: a[i], self)
 
     def to_numpy(self) -> dict[str, np.ndarray]:
         """Plain NumPy dict (ts, ys, status, num_steps, min_wheel_load, every signal) for
