@@ -1,19 +1,24 @@
-"""Linear-stability throughput (issue 6), all in one process on the same machine.
+"""Linear-stability throughput (issue 6) on the high-speed car, all in one process.
 
-    python benchmarks/bench_stability.py [--quick] [--designs N] [--speeds K]
+    python benchmarks/bench_stability.py [--quick] [--designs N] [--speeds K] [--mini]
 
-(a) root-locus points (design × speed) per second, beside bare batched
-    ``jnp.linalg.eigvals`` on random matrices of the same size;
-(b) critical speeds per second (sweep + bordered Hopf Newton) beside plain bisection on
-    full eigenvalues (40 steps);
-(c) cost of the full gradient of the critical speed relative to the critical speed alone,
-    and relative to central finite differences over every leaf.
-A GPU section runs when JAX sees a GPU.
+Model: ``VehicleModel(high_speed_car(), ContactTable.from_conicity(λ), config="lateral")``
+(40 states: 17 coordinates, their rates, 4 yaw-damper and 2 lateral-damper Maxwell force
+states).  Designs vary the conicity λ ∈ [0.05, 0.45], the primary longitudinal stiffness
+kx ∈ [7, 22] MN/m (the primary yaw stiffness, kx·b²) and the yaw-damper damping
+c ∈ [2, 7] MN s/m.
 
-Model: the composite 4-wheelset lateral car of tests/test_stability_models.py (32 lateral
-states) until `jaxrail.VehicleModel` presets are used here.  Writes
-benchmarks/results/bench_stability.json (keys rootlocus_ratio_vs_eigvals,
-critical_speeds_per_s, grad_cost_ratio, bisection_ratio, ...).
+(a) root-locus points (design × speed) per second, with an exact Jacobian at every point
+    and with the speed expansion A(v) = C₀ + C₁/v + C₂v (`speed_expansion`, exact for this
+    model), beside bare batched ``jnp.linalg.eigvals`` on matrices of the same size;
+(b) critical speeds per second (`critical_speed`: fitted A(v), 8-point sweep, bordered Hopf
+    Newton, exact-rhs correction) beside plain bisection on full eigenvalues with an exact
+    Jacobian per step (40 steps), and the cost split (expansion / sweep eigenvalues / rest);
+(c) cost of the full gradient of the critical speed (every leaf of the model) relative to
+    the critical speed alone, and relative to central finite differences.
+``--mini`` adds the 32-state composite test car of tests/test_stability_models.py.
+A GPU section runs when JAX sees a GPU.  Writes benchmarks/results/bench_stability.json
+(keys rootlocus_ratio_vs_eigvals, critical_speeds_per_s, grad_cost_ratio, bisection_ratio).
 """
 
 from __future__ import annotations
@@ -35,72 +40,156 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-import jaxrail  # noqa: E402,F401
+import jaxrail as jr  # noqa: E402
 from jaxrail import stability as st  # noqa: E402
-from test_stability_models import mini_car  # noqa: E402
+from jaxrail.contact import ContactTable  # noqa: E402
+
+BRACKET = (20.0, 300.0)   # m/s (72 ... 1080 km/h)
+N_SWEEP = 8
 
 
 def timeit(fn, *args, repeats=3):
+    """(best wall time [s] of ``repeats`` runs after one warm-up, warm-up time [s])."""
+    t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
+    t_first = time.perf_counter() - t0
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t0)
-    return best
+    return best, t_first
 
 
-def designs(n, seed=0):
+CHUNK = 100   # designs per executable call (see `chunked`)
+
+
+def chunked(fn, chunk=CHUNK):
+    """Call ``fn`` on chunks of ``chunk`` designs (leading axis) and concatenate.
+
+    A single vmapped call over 1000 designs of the critical speed hung with idle CPUs on
+    the loaded 2-core machine (all XLA workers parked, main thread in BlockUntilReady,
+    even with single-threaded Eigen); chunks of 100 ran through."""
+    def run(*args):
+        n = jax.tree_util.tree_leaves(args)[0].shape[0]
+        outs = []
+        for i in range(0, n, chunk):
+            part = jax.tree_util.tree_map(lambda a: a[i:i + chunk], args)
+            outs.append(jax.block_until_ready(fn(*part)))
+        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
+    return run
+
+
+def loadavg():
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
+def high_speed_car_designs(n, seed=0):
+    """Base model and a batch-builder ``build(lam, kx, c)`` (vmap-safe), with n random designs."""
+    params = jr.vehicles.high_speed_car()
+    r0 = float(params.wheelset.radius)
+    base = jr.VehicleModel(params, ContactTable.from_conicity(0.18, r0=r0, name="linear conicity"),
+                           config="lateral")
+
+    def build(lam, kx, c):
+        tab = ContactTable.from_conicity(lam, r0=r0, name="linear conicity")
+        return eqx.tree_at(lambda m: (m.contact, m.params.primary.kx, m.params.yaw_damper.damper.damping),
+                           base, (tab, kx, c))
+
     rng = np.random.default_rng(seed)
-    return (jnp.asarray(rng.uniform(0.05, 0.45, n)), jnp.asarray(rng.uniform(1.5e7, 4.5e7, n)),
-            jnp.asarray(rng.uniform(1.5e5, 4e5, n)))
+    x = (jnp.asarray(rng.uniform(0.05, 0.45, n)), jnp.asarray(rng.uniform(7e6, 2.2e7, n)),
+         jnp.asarray(rng.uniform(2e6, 7e6, n)))
+    return base, build, x
 
 
-def run(n_designs, n_speeds, repeats, device=None):
-    car = mini_car()
-    idx = st.lateral_indices(car)
-    m = idx.size
-    lam, kp, cyd = designs(n_designs)
+def mini_car_designs(n, seed=0):
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+    from test_stability_models import mini_car
 
-    def model(l, k, c):
-        return eqx.tree_at(lambda q: (q.conicity, q.kpsi_p, q.c_yd), car, (l, k, c))
+    base = mini_car()
 
+    def build(lam, kp, c):
+        return eqx.tree_at(lambda q: (q.conicity, q.kpsi_p, q.c_yd), base, (lam, kp, c))
+
+    rng = np.random.default_rng(seed)
+    x = (jnp.asarray(rng.uniform(0.05, 0.45, n)), jnp.asarray(rng.uniform(1.5e7, 4.5e7, n)),
+         jnp.asarray(rng.uniform(1.5e5, 4e5, n)))
+    return base, build, x
+
+
+def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
+    base, build, x = (high_speed_car_designs if which == "high_speed_car" else mini_car_designs)(n_designs)
+    idx = st.lateral_indices(base)
+    m = int(idx.size)
+    out = {"model": which, "states": m, "designs": n_designs, "speeds": n_speeds, "n_sweep": N_SWEEP,
+           "bracket_m_s": BRACKET, "load_start": loadavg()}
     speeds = jnp.linspace(100 / 3.6, 900 / 3.6, n_speeds)
-    out = {"states": int(m), "designs": n_designs, "speeds": n_speeds}
-
-    # (a) root locus: linearise + eigenvalues for every (design, speed)
-    rl = jax.jit(jax.vmap(lambda l, k, c: jnp.linalg.eigvals(
-        jax.vmap(lambda v: st.linearize(model(l, k, c), v, states=idx))(speeds))))
-    rand = jnp.asarray(np.random.default_rng(1).normal(size=(n_designs * n_speeds, m, m)))
-    bare = jax.jit(jax.vmap(jnp.linalg.eigvals))
-    print("(a) root locus", flush=True)
-    t_rl = timeit(rl, lam, kp, cyd, repeats=repeats)
-    t_bare = timeit(bare, rand, repeats=repeats)
     n_pts = n_designs * n_speeds
-    out["rootlocus_points_per_s"] = n_pts / t_rl
-    out["bare_eigvals_per_s"] = n_pts / t_bare
-    out["rootlocus_ratio_vs_eigvals"] = t_bare / t_rl
-    # tracked root locus (eigenvectors + classification + tracking), fewer designs
-    nt = max(1, n_designs // 10)
-    tr = jax.jit(jax.vmap(lambda l, k, c: st.root_locus(model(l, k, c), speeds, states=idx).eigenvalues))
-    t_tr = timeit(tr, lam[:nt], kp[:nt], cyd[:nt], repeats=repeats)
-    out["tracked_rootlocus_points_per_s"] = nt * n_speeds / t_tr
+    times, compile_s = {}, {}
+
+    def measure(name, fn, *args, reps=repeats):
+        print(f"  {name} ...", flush=True)
+        t, t_first = timeit(fn, *args, repeats=reps)
+        times[name], compile_s[name] = t, t_first - t
+        return t
+
+    # (a) root locus
+    rl_exact = chunked(jax.jit(jax.vmap(lambda *d: jnp.linalg.eigvals(
+        jax.vmap(lambda v: st.linearize(build(*d), v, states=idx))(speeds)))))
+    rl_fit = chunked(jax.jit(jax.vmap(lambda *d: jnp.linalg.eigvals(
+        st.speed_expansion(build(*d), BRACKET, states=idx)(speeds)))))
+    expansion = chunked(jax.jit(jax.vmap(lambda *d: st.speed_expansion(build(*d), BRACKET, states=idx).coefficients)))
+    A_mid = np.asarray(chunked(jax.jit(jax.vmap(lambda *d: st.linearize(build(*d), 60.0, states=idx))))(*x))
+    n_bare = min(n_pts, 10000)            # per-point throughput; memory stays < 200 MB
+    rand = jnp.asarray(np.resize(A_mid, (n_bare,) + A_mid.shape[1:]))
+    bare = chunked(jax.jit(jax.vmap(jnp.linalg.eigvals)), 1000)
+    print(f"{which}: (a) root locus", flush=True)
+    nrl = max(1, n_designs // 10)          # the exact-Jacobian locus on a tenth of the designs
+    t_rl_exact = measure("rootlocus_exact_jacobian", rl_exact, *(a[:nrl] for a in x), reps=1)
+    t_rl_fit = measure("rootlocus_speed_expansion", rl_fit, *x)
+    t_bare = measure("bare_eigvals", bare, rand)
+    t_exp = measure("speed_expansion", expansion, *x)
+    out["rootlocus_points_per_s"] = n_pts / t_rl_fit
+    out["rootlocus_exact_jacobian_points_per_s"] = nrl * n_speeds / t_rl_exact
+    out["bare_eigvals_per_s"] = n_bare / t_bare
+    out["rootlocus_ratio_vs_eigvals"] = (n_pts / t_rl_fit) / (n_bare / t_bare)
+    out["rootlocus_exact_jacobian_ratio_vs_eigvals"] = (nrl * n_speeds / t_rl_exact) / (n_bare / t_bare)
+    out["speed_expansions_per_s"] = n_designs / t_exp
 
     # (b) critical speeds
-    bracket = (20.0, 300.0)
-    cs = jax.jit(jax.vmap(lambda l, k, c: st.critical_speed(model(l, k, c), bracket=bracket, n_sweep=8,
-                                                             states=idx)))
-    print("(b) critical speeds", flush=True)
-    t_cs = timeit(cs, lam, kp, cyd, repeats=repeats)
-    r = cs(lam, kp, cyd)
-    out["critical_speeds_per_s"] = n_designs / t_cs
-    out["status_counts"] = {st.STATUS[i]: int(c) for i, c in enumerate(np.bincount(np.asarray(r.status), minlength=6))
-                            if c}
+    print(f"{which}: (b) critical speeds", flush=True)
 
-    def bisect(l, k, c, steps=40):
-        mdl = model(l, k, c)
-        f = lambda v: st.hopf_margin(jnp.linalg.eigvals(st.linearize(mdl, v, states=idx)), threshold=0.0)[0]  # noqa: E731
+    def cs_one(*d, linearization="fit-velocity"):
+        return st.critical_speed(build(*d), bracket=BRACKET, n_sweep=N_SWEEP, states=idx,
+                                 linearization=linearization)
+
+    cs = chunked(jax.jit(jax.vmap(cs_one)))
+    t_cs = measure("critical_speed", cs, *x)
+    r = cs(*x)
+    status = np.asarray(r.status)
+    out["critical_speeds_per_s"] = n_designs / t_cs
+    out["status_counts"] = {st.STATUS[i]: int(c) for i, c in enumerate(np.bincount(status, minlength=6)) if c}
+    out["max_residual_converged"] = float(np.max(np.where(np.isin(status, [0, 1]), np.asarray(r.residual), 0)))
+    # cost split: expansion (above), the sweep's eigenvalues, the rest (Newton, checks)
+    sweep_A = chunked(jax.jit(jax.vmap(lambda *d: jnp.linalg.eigvals(
+        st.speed_expansion(build(*d), BRACKET, states=idx)(jnp.linspace(*BRACKET, N_SWEEP))))))
+    t_sweep = measure("expansion_plus_sweep_eigvals", sweep_A, *x)
+    out["cost_split_s_per_design"] = {"speed_expansion": t_exp / n_designs,
+                                      "sweep_eigvals": (t_sweep - t_exp) / n_designs,
+                                      "newton_and_checks": (t_cs - t_sweep) / n_designs}
+    # the same algorithm with an exact Jacobian at every sweep point / Newton step
+    nb = min(n_bisect, n_designs)
+    cs_exact = chunked(jax.jit(jax.vmap(lambda *d: cs_one(*d, linearization="exact"))))
+    t_cse = measure("critical_speed_exact_linearization", cs_exact, *(a[:nb] for a in x), reps=1)
+    out["critical_speeds_exact_linearization_per_s"] = nb / t_cse
+    re_ = cs_exact(*(a[:nb] for a in x))
+
+    def bisect(*d, steps=40):
+        mdl = build(*d)
+        f = lambda v: st.hopf_margin(jnp.linalg.eigvals(st.linearize(mdl, v, states=idx)), threshold=0.0)[0]  # noqa
 
         def body(_, ab):
             a, b = ab
@@ -108,83 +197,117 @@ def run(n_designs, n_speeds, repeats, device=None):
             s = f(mid) >= 0
             return jnp.where(s, mid, a), jnp.where(s, b, mid)
 
-        a, b = jax.lax.fori_loop(0, steps, body, (jnp.asarray(bracket[0]), jnp.asarray(bracket[1])))
+        a, b = jax.lax.fori_loop(0, steps, body, (jnp.asarray(BRACKET[0]), jnp.asarray(BRACKET[1])))
         return 0.5 * (a + b)
 
-    bs = jax.jit(jax.vmap(bisect))
-    t_bs = timeit(bs, lam, kp, cyd, repeats=repeats)
-    vb = np.asarray(bs(lam, kp, cyd))
-    ok = np.isin(np.asarray(r.status), [0, 1])
-    out["bisection_per_s"] = n_designs / t_bs
-    out["bisection_ratio"] = t_bs / t_cs
-    out["max_rel_diff_vs_bisection_40"] = float(np.max(np.abs(np.asarray(r.speed)[ok] - vb[ok]) / vb[ok]))
+    bs = chunked(jax.jit(jax.vmap(bisect)))
+    t_bs = measure("bisection_40_exact", bs, *(a[:nb] for a in x), reps=1)
+    vb = np.asarray(bs(*(a[:nb] for a in x)))
+    ok = np.isin(status[:nb], [0, 1])
+    out["bisection_designs"] = nb
+    out["bisection_per_s"] = nb / t_bs
+    out["bisection_ratio"] = (n_designs / t_cs) / (nb / t_bs)
+    out["max_rel_diff_vs_bisection_40"] = float(np.max(np.abs(np.asarray(r.speed)[:nb][ok] - vb[ok]) / vb[ok]))
+    out["max_rel_diff_fit_vs_exact_linearization"] = float(np.max(
+        np.abs(np.asarray(r.speed)[:nb][ok] - np.asarray(re_.speed)[ok]) / np.asarray(re_.speed)[ok]))
 
-    # (c) gradient cost: grad of the summed critical speeds w.r.t. the whole model batch
-    # (measured on at most 200 designs: a 1000-design reverse pass stalled with idle CPUs
-    # on the 2-core machine — see the report)
-    ng = min(n_designs, 200)
-    batch = jax.vmap(model)(lam[:ng], kp[:ng], cyd[:ng])
-    cs_m = jax.jit(lambda b: jnp.sum(eqx.filter_vmap(lambda q: st.critical_speed(q, bracket=bracket, n_sweep=8,
-                                                                                   states=idx).speed)(b)))
-    g_m = jax.jit(jax.grad(lambda b: jnp.sum(eqx.filter_vmap(
-        lambda q: st.critical_speed(q, bracket=bracket, n_sweep=8, states=idx).speed)(b))))
-    t_v = timeit(cs_m, batch, repeats=repeats)
-    print("(c) gradient", flush=True)
-    t_g = timeit(g_m, batch, repeats=repeats)
-    n_leaves = len(jax.tree_util.tree_leaves(car))
-    out["grad_cost_ratio"] = t_g / t_v
-    out["n_leaves"] = n_leaves
+    # (c) gradient of the critical speed w.r.t. every leaf of each design
+    print(f"{which}: (c) gradient", flush=True)
+    ng = min(n_grad, n_designs)
+    batch = eqx.filter_vmap(build)(*(a[:ng] for a in x))
+
+    def total(b):
+        return jnp.sum(eqx.filter_vmap(lambda q: st.critical_speed(q, bracket=BRACKET, n_sweep=N_SWEEP,
+                                                                  states=idx).speed)(b))
+
+    val = eqx.filter_jit(total)
+    grad = eqx.filter_jit(eqx.filter_grad(total))
+    t_v = measure("critical_speed_sum", val, batch)
+    t_g = measure("gradient", grad, batch)
+    leaves = [lf for lf in jax.tree_util.tree_leaves(base) if eqx.is_inexact_array(lf)]
+    pleaves = [lf for lf in jax.tree_util.tree_leaves(getattr(base, "params", base)) if eqx.is_inexact_array(lf)]
+    n_scalars = int(sum(lf.size for lf in leaves))
+    n_pscalars = int(sum(lf.size for lf in pleaves))
     out["grad_designs"] = ng
-    out["fd_cost_ratio"] = 2 * n_leaves * t_v / t_g   # central FD needs 2 critical speeds per leaf
-    out["times_s"] = {"rootlocus": t_rl, "bare_eigvals": t_bare, "tracked_rootlocus": t_tr, "critical_speed": t_cs,
-                      "bisection": t_bs, "critical_speed_sum": t_v, "gradient": t_g}
+    out["grad_cost_ratio"] = t_g / t_v
+    out["n_leaves"] = len(leaves)
+    out["n_scalar_parameters"] = n_scalars
+    out["n_scalar_vehicle_parameters"] = n_pscalars
+    # central FD needs 2 critical speeds per scalar parameter
+    out["fd_cost_ratio"] = 2 * n_scalars * t_v / t_g
+    out["fd_cost_ratio_vehicle_parameters"] = 2 * n_pscalars * t_v / t_g
+    out["times_s"] = times
+    out["compile_s"] = compile_s
+    out["load_end"] = loadavg()
     return out
+
+
+def table(c):
+    rows = [("root-locus points/s, speed expansion + eigvals", c["rootlocus_points_per_s"]),
+            ("root-locus points/s, exact Jacobian per point", c["rootlocus_exact_jacobian_points_per_s"]),
+            ("bare batched eigvals/s (same size)", c["bare_eigvals_per_s"]),
+            ("ratio root locus / bare eigvals (target >= 0.9)", c["rootlocus_ratio_vs_eigvals"]),
+            ("  the same with an exact Jacobian per point", c["rootlocus_exact_jacobian_ratio_vs_eigvals"]),
+            ("critical speeds/s (target >= 1000)", c["critical_speeds_per_s"]),
+            ("  same algorithm, exact Jacobian per step", c["critical_speeds_exact_linearization_per_s"]),
+            ("bisection (40 x exact Jacobian + eigvals)/s", c["bisection_per_s"]),
+            ("speed-up vs bisection", c["bisection_ratio"]),
+            ("max rel. diff vs 40-step bisection", c["max_rel_diff_vs_bisection_40"]),
+            ("max rel. diff fitted vs exact linearisation", c["max_rel_diff_fit_vs_exact_linearization"]),
+            ("grad cost / critical speed (target <= 2)", c["grad_cost_ratio"]),
+            (f"central FD ({c['n_scalar_parameters']} scalars) cost / grad", c["fd_cost_ratio"]),
+            (f"central FD ({c['n_scalar_vehicle_parameters']} vehicle scalars) / grad",
+             c["fd_cost_ratio_vehicle_parameters"])]
+    print(f"model: {c['model']}, {c['states']} states, {c['designs']} designs x {c['speeds']} speeds, "
+          f"load {c['load_start']:.2f} -> {c['load_end']:.2f}")
+    print(f"{'quantity':48s} {'value':>12s}")
+    for k, v in rows:
+        print(f"{k:48s} {v:12.4g}")
+    print("cost split per design [ms]:", {k: round(v * 1e3, 4) for k, v in c["cost_split_s_per_design"].items()})
+    print("statuses:", c["status_counts"])
+    print("compile [s]:", {k: round(v, 1) for k, v in c["compile_s"].items()})
 
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--quick", action="store_true")
+    p.add_argument("--quick", action="store_true", help="100 designs, 20 speeds, 1 repeat")
     p.add_argument("--designs", type=int, default=None)
     p.add_argument("--speeds", type=int, default=50)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--mini", action="store_true", help="also the 32-state composite test car")
     a = p.parse_args()
     n = a.designs or (100 if a.quick else 1000)
-    res = {"machine": platform.platform(), "xla_flags": os.environ.get("XLA_FLAGS", ""), "cpu_count": os.cpu_count(), "jax": jax.__version__,
-           "dtype": str(jnp.result_type(float)), "cpu": run(n, a.speeds if not a.quick else 20, 1 if a.quick else a.repeats)}
+    ns = 20 if a.quick else a.speeds
+    reps = 1 if a.quick else a.repeats
+    nb = 20 if a.quick else 100
+    t0 = time.perf_counter()
+    res = {"machine": platform.platform(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
+           "cpu_count": os.cpu_count(), "jax": jax.__version__, "dtype": str(jnp.result_type(float)),
+           "quick": a.quick}
+    res["cpu"] = run("high_speed_car", n, ns, reps, nb, min(n, CHUNK))
     res.update({k: res["cpu"][k] for k in ("rootlocus_ratio_vs_eigvals", "critical_speeds_per_s", "grad_cost_ratio",
                                            "bisection_ratio")})
+    if a.mini:
+        res["cpu_mini_car"] = run("mini_car", n, ns, reps, nb, min(n, CHUNK))
     try:
         gpus = jax.devices("gpu")
     except RuntimeError:
         gpus = []
     if gpus:
         with jax.default_device(gpus[0]):
-            res["gpu"] = {"device": str(gpus[0]), **run(n, a.speeds, 3)}
-    c = res["cpu"]
-    print(f"model: {c['states']} lateral states, {c['designs']} designs x {c['speeds']} speeds ({res['dtype']})")
-    print(f"{'quantity':44s} {'value':>12s}")
-    rows = [("root-locus points/s (linearise + eigvals)", c["rootlocus_points_per_s"]),
-            ("bare batched eigvals/s (same size)", c["bare_eigvals_per_s"]),
-            ("ratio root locus / bare eigvals (target >= 0.9)", c["rootlocus_ratio_vs_eigvals"]),
-            ("tracked root-locus points/s (vectors+tracking)", c["tracked_rootlocus_points_per_s"]),
-            ("critical speeds/s (target >= 1000)", c["critical_speeds_per_s"]),
-            ("bisection (40 eigvals) critical speeds/s", c["bisection_per_s"]),
-            ("speed-up vs bisection", c["bisection_ratio"]),
-            ("max rel. diff vs 40-step bisection", c["max_rel_diff_vs_bisection_40"]),
-            ("grad cost / critical speed (target <= 2)", c["grad_cost_ratio"]),
-            (f"central FD ({c['n_leaves']} leaves) cost / grad", c["fd_cost_ratio"])]
-    for k, v in rows:
-        print(f"{k:44s} {v:12.4g}")
-    print("statuses:", c["status_counts"])
+            res["gpu"] = {"device": str(gpus[0]), **run("high_speed_car", n, ns, reps, nb, min(n, CHUNK))}
+    res["wall_s"] = time.perf_counter() - t0
+    table(res["cpu"])
+    if a.mini:
+        table(res["cpu_mini_car"])
     if "gpu" in res:
-        g = res["gpu"]
-        print(f"GPU {g['device']}: rootlocus pts/s {g['rootlocus_points_per_s']:.4g}, eigvals/s "
-              f"{g['bare_eigvals_per_s']:.4g}, critical speeds/s {g['critical_speeds_per_s']:.4g}, "
-              f"grad ratio {g['grad_cost_ratio']:.3g}")
-    path = os.path.join(os.path.dirname(__file__), "results", "bench_stability.json")
+        print(f"GPU {res['gpu']['device']}:")
+        table(res["gpu"])
+    name = "bench_stability_quick.json" if a.quick else "bench_stability.json"
+    path = os.path.join(os.path.dirname(__file__), "results", name)
     with open(path, "w") as f:
         json.dump(res, f, indent=2)
-    print("wrote", path)
+    print(f"wrote {path} ({res['wall_s']:.0f} s in all)")
 
 
 if __name__ == "__main__":

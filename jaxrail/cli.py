@@ -138,7 +138,9 @@ def demo(
     quick: bool = typer.Option(False, help="smaller sizes"),
 ):
     """Built-in study: S1002/UIC60 at 1:40 and 1:20, the seed 002 hollow-wear series W1–W5,
-    and the gradient of C3 with respect to hollow-wear depth; writes figures and a JSON summary."""
+    the gradient of C3 with respect to hollow-wear depth, a short irregular-track run, and the
+    root locus and critical speed of the high-speed car on S1002/UIC60; writes figures and a
+    JSON summary."""
     import json
 
     import jax
@@ -192,6 +194,7 @@ def demo(
     fig.savefig(out / "contact_conicity.png", dpi=110)
     plt.close(fig)
     summary["time_domain"] = _demo_time_domain(out, quick)  # issue 5: short irregular-track run
+    summary["linear_stability"] = _demo_stability(out, quick)  # issue 6: root locus, critical speed
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     typer.echo(f"\nwrote {out / 'contact_conicity.png'} and {out / 'summary.json'}")
 
@@ -222,7 +225,8 @@ def _stability_model(vehicle: str, conicity: Optional[float]):
     if vehicle not in _VEHICLES:
         raise typer.BadParameter(f"unknown vehicle {vehicle!r}; choose one of {_VEHICLES}")
     params = getattr(vehicles, vehicle)()
-    table = ContactTable.from_conicity(conicity) if conicity is not None else vehicles.default_contact(params)
+    table = (ContactTable.from_conicity(conicity, r0=float(params.wheelset.radius), name="linear conicity")
+             if conicity is not None else vehicles.default_contact(params))
     return VehicleModel(params, table, config="lateral")
 
 
@@ -300,6 +304,68 @@ def critical_speed_cmd(
         typer.echo(f"{'parameter':50s} {'dv/dθ [SI]':>13s} {'elasticity':>11s}")
         for name, gi, e in rows[:top]:
             typer.echo(f"{name:50s} {gi:13.4e} {e:11.4f}")
+
+
+def _demo_stability(out: Path, quick: bool) -> dict:
+    """The demo's linear stability of the high-speed car on S1002/UIC60 1:40 (lateral model).
+
+    The S1002/UIC60 1:40 table has a near-jump of the rolling-radius difference for
+    |y| < 0.3 mm, so the linearisation at y = 0 sees the local slope there (the "local
+    conicity" Δr'(0)/2), not the equivalent conicity of a hunting amplitude.  Both are
+    reported: (1) the exact linearisation of the S1002/UIC60 table at y = 0 and (2) the
+    same car on a linear table with the EN 15302 equivalent conicity at 3 mm (C3).
+    """
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from jaxrail import VehicleModel, contact, vehicles
+    from jaxrail import stability as st
+    from jaxrail.contact import ContactTable
+    from jaxrail.stability.plot import plot_root_locus
+
+    params = vehicles.high_speed_car()
+    table = vehicles.default_contact(params)
+    # local conicity at the centre, Δr'(0)/2: what the linearisation at y = 0 sees
+    lam_local = float(jax.grad(lambda y_: table.at(y_).delta_r)(jnp.asarray(0.0, jnp.result_type(float)))) / 2
+    c3 = float(contact.nominal_conicity(table))
+    y = np.asarray(table.y)
+    lin = ContactTable.from_conicity(c3, r0=float(params.wheelset.radius), n=y.size, y_max=float(np.max(np.abs(y))))
+    # same leaf shapes and static fields as the S1002 table, so both models share compiled code
+    lin = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(table), jax.tree_util.tree_leaves(lin))
+    models = {"S1002/UIC60 at y = 0": VehicleModel(params, table, config="lateral")}
+    models[f"linear, C3 = {c3:.3f}"] = eqx.tree_at(lambda m: m.contact, models["S1002/UIC60 at y = 0"], lin)
+    typer.echo(f"\nlinear stability: high-speed car (lateral model, {models['S1002/UIC60 at y = 0'].n_states} states) "
+               f"on S1002/UIC60 1:40: local conicity at y = 0: {lam_local:.3f}; equivalent conicity C3: {c3:.3f}")
+    if not 0.01 <= lam_local <= 1.0:
+        typer.echo("  the local conicity at y = 0 is outside 0.01-1 (the table's near-jump): the linearisation "
+                   "at y = 0 is not representative; read the C3 line")
+    speeds = np.linspace(100, 900, 9 if quick else 17) / 3.6
+    cs = eqx.filter_jit(lambda m: st.critical_speed(m, bracket=(20.0, 400.0), n_sweep=8))
+    res = {"local_conicity_y0": lam_local, "C3": c3}
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.5))
+    for ax, (label, model) in zip(axs, models.items()):
+        rl = st.root_locus(model, speeds)
+        t = st.thmm(rl)
+        r = cs(model)
+        plot_root_locus(rl, ax=ax, f_max=15)
+        ax.set_title(f"{label}: v_crit {float(r.speed) * 3.6:.0f} km/h")
+        typer.echo(f"  {label:24s} THMM ζ at 100/500/900 km/h: {t['damping_ratio'][0]:.4f} / "
+                   f"{t['damping_ratio'][len(speeds) // 2]:.4f} / {t['damping_ratio'][-1]:.4f};  critical speed "
+                   f"{float(r.speed) * 3.6:.1f} km/h, f = {float(r.frequency):.2f} Hz, {r.kind} ({r.message})")
+        res[label] = {"critical_speed_kmh": float(r.speed) * 3.6, "frequency_hz": float(r.frequency),
+                      "kind": str(r.kind), "status": int(r.status),
+                      "thmm_damping_ratio": [float(z) for z in t["damping_ratio"]],
+                      "speeds_kmh": [float(v) * 3.6 for v in speeds]}
+    fig.tight_layout()
+    fig.savefig(out / "root_locus.png", dpi=110)
+    plt.close(fig)
+    return res
 
 
 def _with_params(model, params):
