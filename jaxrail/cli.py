@@ -196,7 +196,8 @@ def demo(
     summary["time_domain"] = _demo_time_domain(out, quick)  # issue 5: short irregular-track run
     summary["linear_stability"] = _demo_stability(out, quick)  # issue 6: root locus, critical speed
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    typer.echo(f"\nwrote {out / 'contact_conicity.png'} and {out / 'summary.json'}")
+    typer.echo(f"\nwrote {out / 'contact_conicity.png'}, {out / 'time_domain.png'}, {out / 'root_locus.png'} "
+               f"and {out / 'summary.json'}")
 
 
 # ----------------------------------------------------------------------------- linear stability (issue 6)
