@@ -132,7 +132,7 @@ def test_vmap_64_equals_loop_and_blow_up_is_flagged(hunting_model):
     batched = eqx.filter_jit(jax.vmap(
         lambda v: simulate(eqx.tree_at(WHERE, m, v), trk, 80.0, t_final, x0=x0, **kw)))((c_yaw, c_prim))
     status = np.asarray(batched.status)
-    assert status[17] == NONFINITE
+    assert status[17] == NONFINITE and int(batched.member(17).status) == NONFINITE
     assert np.all(np.delete(status, 17) == SUCCESS)
     for i in [0, 5, 16, 18, 40, 63]:   # a loop over a sample (each loop run reuses one program)
         one = _run_a(eqx.tree_at(WHERE, m, (c_yaw[i], c_prim[i])), trk, 80.0, x0, t_final=t_final)

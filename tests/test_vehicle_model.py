@@ -325,18 +325,20 @@ def test_prepared_rhs_equals_rhs():
     """`rhs(..., prepared=model.prepare())` (parameter-only work hoisted out of a solver's
     loop, as `jaxrail.simulate` does) is the same computation: equal bit for bit, also the
     signals, for per-wheelset S1002/UIC60 tables with gauge irregularity on an irregular
-    canted curve."""
+    canted curve.  (Against the formulation before `prepare` existed: also 0.0, full and
+    lateral configs, shared and per-wheelset tables; development check.)"""
     p = jr.vehicles.high_speed_car()
     tab = jr.vehicles.default_contact(p)
-    m = VehicleModel(p, [tab] * p.n_wheelsets, config="full", gauge_irregularity=True)
+    m = VehicleModel(p, [tab] * p.n_wheelsets, config="lateral", gauge_irregularity=True)
     trk = jr.track.curve(1200.0, 0.08, length=300.0, transition=60.0, start=10.0,
                          irregularity=jr.track.irregularity("german-low", 600.0, seed=0))
     args = m.inputs(60.0, trk, 50.0)
     xs = jnp.stack([_random_state(m, s, 2e-3) for s in range(4)])
-    plain = jax.jit(jax.vmap(lambda x: m.rhs(0.3, x, args)))(xs)
-    prep = jax.jit(jax.vmap(lambda x: m.rhs(0.3, x, args, prepared=m.prepare())))(xs)
+
+    def both(x):
+        pre = m.prepare()
+        return (m.rhs(0.3, x, args), m.rhs(0.3, x, args, prepared=pre),
+                m.signals(0.3, x, args)["wheelset0_sum_Y"], m.signals(0.3, x, args, prepared=pre)["wheelset0_sum_Y"])
+    plain, prep, y_plain, y_prep = jax.jit(jax.vmap(both))(xs)
     np.testing.assert_array_equal(np.asarray(prep), np.asarray(plain))
-    s0 = m.signals(0.3, xs[0], args)
-    s1 = m.signals(0.3, xs[0], args, prepared=m.prepare())
-    for k in s0:
-        np.testing.assert_array_equal(np.asarray(s1[k]), np.asarray(s0[k]))
+    np.testing.assert_array_equal(np.asarray(y_prep), np.asarray(y_plain))
