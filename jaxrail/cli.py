@@ -354,7 +354,7 @@ def _demo_stability(out: Path, quick: bool) -> dict:
         rl = st.root_locus(model, speeds)
         t = st.thmm(rl)
         r = cs(model)
-        plot_root_locus(rl, ax=ax, f_max=15)
+        plot_root_locus(rl, ax=ax, f_max=30)   # the critical mode of this car is near 22 Hz
         ax.set_title(f"{label}: v_crit {float(r.speed) * 3.6:.0f} km/h")
         typer.echo(f"  {label:24s} THMM ζ at 100/500/900 km/h: {t['damping_ratio'][0]:.4f} / "
                    f"{t['damping_ratio'][len(speeds) // 2]:.4f} / {t['damping_ratio'][-1]:.4f};  critical speed "
