@@ -61,7 +61,7 @@ def timeit(fn, *args, repeats=3):
     return best, t_first
 
 
-CHUNK = 100   # designs per executable call (see `chunked`)
+CHUNK = 50    # designs per executable call (see `chunked`)
 
 
 def chunked(fn, chunk=CHUNK):
@@ -69,7 +69,8 @@ def chunked(fn, chunk=CHUNK):
 
     A single vmapped call over 1000 designs of the critical speed hung with idle CPUs on
     the loaded 2-core machine (all XLA workers parked, main thread in BlockUntilReady,
-    even with single-threaded Eigen); chunks of 100 ran through."""
+    even with single-threaded Eigen), and once with chunks of 100 (the exact-Jacobian
+    variant); chunks of 50 ran through."""
     def run(*args):
         n = jax.tree_util.tree_leaves(args)[0].shape[0]
         outs = []
@@ -182,10 +183,12 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
                                       "newton_and_checks": (t_cs - t_sweep) / n_designs}
     # the same algorithm with an exact Jacobian at every sweep point / Newton step
     nb = min(n_bisect, n_designs)
-    cs_exact = chunked(jax.jit(jax.vmap(lambda *d: cs_one(*d, linearization="exact"))))
-    t_cse = measure("critical_speed_exact_linearization", cs_exact, *(a[:nb] for a in x), reps=1)
-    out["critical_speeds_exact_linearization_per_s"] = nb / t_cse
-    re_ = cs_exact(*(a[:nb] for a in x))
+    ne = min(20, nb)
+    cs_exact = chunked(jax.jit(jax.vmap(lambda *d: cs_one(*d, linearization="exact"))), 10)
+    t_cse = measure("critical_speed_exact_linearization", cs_exact, *(a[:ne] for a in x), reps=1)
+    out["critical_speeds_exact_linearization_per_s"] = ne / t_cse
+    out["exact_linearization_designs"] = ne
+    re_ = cs_exact(*(a[:ne] for a in x))
 
     def bisect(*d, steps=40):
         mdl = build(*d)
@@ -200,7 +203,7 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         a, b = jax.lax.fori_loop(0, steps, body, (jnp.asarray(BRACKET[0]), jnp.asarray(BRACKET[1])))
         return 0.5 * (a + b)
 
-    bs = chunked(jax.jit(jax.vmap(bisect)))
+    bs = chunked(jax.jit(jax.vmap(bisect)), 25)
     t_bs = measure("bisection_40_exact", bs, *(a[:nb] for a in x), reps=1)
     vb = np.asarray(bs(*(a[:nb] for a in x)))
     ok = np.isin(status[:nb], [0, 1])
@@ -208,8 +211,9 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
     out["bisection_per_s"] = nb / t_bs
     out["bisection_ratio"] = (n_designs / t_cs) / (nb / t_bs)
     out["max_rel_diff_vs_bisection_40"] = float(np.max(np.abs(np.asarray(r.speed)[:nb][ok] - vb[ok]) / vb[ok]))
+    oke = ok[:ne]
     out["max_rel_diff_fit_vs_exact_linearization"] = float(np.max(
-        np.abs(np.asarray(r.speed)[:nb][ok] - np.asarray(re_.speed)[ok]) / np.asarray(re_.speed)[ok]))
+        np.abs(np.asarray(r.speed)[:ne][oke] - np.asarray(re_.speed)[oke]) / np.asarray(re_.speed)[oke]))
 
     # (c) gradient of the critical speed w.r.t. every leaf of each design
     print(f"{which}: (c) gradient", flush=True)
