@@ -95,7 +95,7 @@ def _fd_step(path: str, x: float) -> float:
 
 def test_gradient_every_parameter_leaf_vs_central_fd():
     """jax.grad of the critical speed vs central differences for every scalar of every
-    array leaf of the vehicle parameters, the creep law and the model (94 scalars), and
+    array leaf of the vehicle parameters (93), the creep law (5) and the model (1), and
     along d(table)/dλ for the contact table (its grid arrays enter only through that
     direction in a linear-conicity study).
 
