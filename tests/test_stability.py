@@ -292,7 +292,11 @@ def test_critical_speed_vmap_designs_equals_loop():
         return st.critical_speed(m, bracket=(20.0, 200.0), n_sweep=8, states=LAT)
 
     f = jax.jit(one)
-    rb = jax.jit(jax.vmap(one))(lam, kpsi)
+    # batches of 25 designs: one 100-design call hung (idle CPUs, XLA workers parked) twice
+    # when this test ran after the rest of the module, not in isolation (see docs/stability.md)
+    fb = jax.jit(jax.vmap(one))
+    parts = [fb(lam[i:i + 25], kpsi[i:i + 25]) for i in range(0, n, 25)]
+    rb = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
     status = np.asarray(rb.status)
     assert np.all(np.isfinite(np.asarray(rb.speed)))
     assert (status == st.CS_NO_CROSSING).sum() >= 1 and np.isin(status, [0, 1]).sum() > 80
