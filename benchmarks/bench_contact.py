@@ -191,9 +191,10 @@ def main(argv=None):
     wheel, rail = jr.contact.s1002(), jr.contact.uic60()
     amps = jnp.linspace(1e-3, 6e-3, 10)
 
+    load0 = os.getloadavg()  # the machine is shared: the figures scale with the free CPU
     # (a) single table
     jr.contact.geometry(wheel, rail).delta_r.block_until_ready()
-    t_single = best_time(lambda: jr.contact.geometry(wheel, rail).delta_r, 3 if args.quick else 7)
+    t_single = best_time(lambda: jr.contact.geometry(wheel, rail).delta_r, 5 if args.quick else 25)
     wy, wz, ry, rz = (np.asarray(a) for a in (wheel.y, wheel.z, rail.y, rail.z))
     t0 = time.perf_counter()
     dr_np = numpy_table(wy, wz, ry, rz)
@@ -250,6 +251,8 @@ def main(argv=None):
         "machine": f"{platform.machine()} {os.cpu_count()} cores",
         "jax": jax.__version__,
         "dtype": str(batched.delta_r.dtype),
+        "load_average_start": load0,
+        "load_average_end": os.getloadavg(),
     }
     rows = [
         ("(a) one table, 401 y", f"{t_single * 1e3:.1f} ms", f"{t_single_np * 1e3:.0f} ms", f"{t_single_np / t_single:.0f}x"),
@@ -257,6 +260,7 @@ def main(argv=None):
         (f"(c) conicity fns/s ({len(amps)} amps)", f"{batch / t_con:.0f}", f"{batch / t_con_np:.0f}",
          f"{t_con_np / t_con:.0f}x"),
     ]
+    print(f"load average {load0[0]:.1f} -> {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
     print(f"{'case':38s} {'jaxrail':>12s} {'NumPy':>12s} {'ratio':>8s}")
     for r in rows:
         print(f"{r[0]:38s} {r[1]:>12s} {r[2]:>12s} {r[3]:>8s}")
