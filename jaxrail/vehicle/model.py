@@ -452,8 +452,10 @@ class VehicleModel(eqx.Module):
         Nominal CGs and inertias, element points, yaw-damper ends, static preloads, the
         tables' nominal axle heights and their interpolated fields stacked for one spline
         evaluation.  `rhs`, `signals` and `wheel_rail` compute them when ``prepared`` is None;
-        `jaxrail.simulate` computes them once per run and passes them in (identical results,
-        ~20-40 % less work per call).  Differentiable in the parameters like everything else.
+        `jaxrail.simulate` computes them once per run and passes them in (bit-for-bit identical
+        results; in the batched solve no measurable speed-up, bench_model: 9.7 vs 9.5 µs per
+        evaluation at batch 1024, as XLA already hoists most of it).  Differentiable in the
+        parameters like everything else.
         """
         geo = self._geometry()
         geo["z0_table"] = self._table_height_at_centre()
