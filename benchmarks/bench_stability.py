@@ -1,6 +1,12 @@
 """Linear-stability throughput (issue 6) on the high-speed car, all in one process.
 
-    python benchmarks/bench_stability.py [--quick] [--designs N] [--speeds K] [--mini]
+    python benchmarks/bench_stability.py [--quick] [--designs N] [--speeds K] [--mini] [--devices D]
+
+Every population runs through `jaxrail.parallel.population_map`: chunks of 100 designs
+sharded over D XLA:CPU devices (default: one per core, set through
+``--xla_force_host_platform_device_count`` before jax is imported), so the bare-eigvals
+baseline and jaxrail run on the same devices; the critical speed is also timed on one
+device for the scaling.
 
 Model: ``VehicleModel(high_speed_car(), ContactTable.from_conicity(λ), config="lateral")``
 (40 states: 17 coordinates, their rates, 4 yaw-damper and 2 lateral-damper Maxwell force
@@ -30,10 +36,26 @@ import platform
 import sys
 import time
 
-# Batched LAPACK (eig) under XLA's multi-threaded Eigen pool hung this script three times
-# at 1000 designs on the 2-core machine (idle CPUs, JAX-NOTES pitfall 6); single-threaded
-# Eigen ran it through.  Set before jax is imported.
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+
+
+def _cpu_devices_from_argv(default: int) -> int:
+    for i, a in enumerate(sys.argv):
+        if a == "--devices" and i + 1 < len(sys.argv):
+            return int(sys.argv[i + 1])
+        if a.startswith("--devices="):
+            return int(a.split("=", 1)[1])
+    return default
+
+
+# One XLA:CPU device per core (set before jax is imported): the populations are sharded
+# across them by `jaxrail.parallel.population_map`, so the single-threaded parts (LAPACK
+# calls, Newton loops) use every core.  The LAPACK calls go through jaxrail._linalg, whose
+# sequential kernels do not deadlock the way jaxlib's batched ones do (the hang this
+# script used to work around with --xla_cpu_multi_thread_eigen=false and chunks of 50).
+N_CPU_DEVICES = _cpu_devices_from_argv(os.cpu_count() or 1)
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + f" --xla_force_host_platform_device_count={N_CPU_DEVICES}").strip()
 
 import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
@@ -41,6 +63,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxrail as jr  # noqa: E402
+from jaxrail import _linalg as la  # noqa: E402
+from jaxrail.parallel import population_map  # noqa: E402
 from jaxrail import stability as st  # noqa: E402
 from jaxrail.contact import ContactTable  # noqa: E402
 
@@ -61,23 +85,16 @@ def timeit(fn, *args, repeats=3):
     return best, t_first
 
 
-CHUNK = 50    # designs per executable call (see `chunked`)
+CHUNK = 100   # designs per executable call (split across the devices)
 
 
-def chunked(fn, chunk=CHUNK):
-    """Call ``fn`` on chunks of ``chunk`` designs (leading axis) and concatenate.
+def chunked(fn, chunk=CHUNK, devices=None):
+    """Population version of ``fn(*arrays)`` (leading axis = designs): chunks of ``chunk``
+    designs sharded across ``devices`` (default: all) by `population_map`; NumPy out."""
+    member = lambda shared, d: fn(*d)  # noqa: E731  (one object: one compilation)
 
-    A single vmapped call over 1000 designs of the critical speed hung with idle CPUs on
-    the loaded 2-core machine (all XLA workers parked, main thread in BlockUntilReady,
-    even with single-threaded Eigen), and once with chunks of 100 (the exact-Jacobian
-    variant); chunks of 50 ran through."""
     def run(*args):
-        n = jax.tree_util.tree_leaves(args)[0].shape[0]
-        outs = []
-        for i in range(0, n, chunk):
-            part = jax.tree_util.tree_map(lambda a: a[i:i + chunk], args)
-            outs.append(jax.block_until_ready(fn(*part)))
-        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
+        return population_map(member, None, tuple(args), chunk_size=chunk, devices=devices)
     return run
 
 
@@ -138,15 +155,15 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         return t
 
     # (a) root locus
-    rl_exact = chunked(jax.jit(jax.vmap(lambda *d: jnp.linalg.eigvals(
-        jax.vmap(lambda v: st.linearize(build(*d), v, states=idx))(speeds)))))
-    rl_fit = chunked(jax.jit(jax.vmap(lambda *d: jnp.linalg.eigvals(
-        st.speed_expansion(build(*d), BRACKET, states=idx)(speeds)))))
-    expansion = chunked(jax.jit(jax.vmap(lambda *d: st.speed_expansion(build(*d), BRACKET, states=idx).coefficients)))
-    A_mid = np.asarray(chunked(jax.jit(jax.vmap(lambda *d: st.linearize(build(*d), 60.0, states=idx))))(*x))
+    rl_exact = chunked(lambda *d: la.eigvals(
+        jax.vmap(lambda v: st.linearize(build(*d), v, states=idx))(speeds)))
+    rl_fit = chunked(lambda *d: la.eigvals(
+        st.speed_expansion(build(*d), BRACKET, states=idx)(speeds)))
+    expansion = chunked(lambda *d: st.speed_expansion(build(*d), BRACKET, states=idx).coefficients)
+    A_mid = np.asarray(chunked(lambda *d: st.linearize(build(*d), 60.0, states=idx))(*x))
     n_bare = min(n_pts, 10000)            # per-point throughput; memory stays < 200 MB
     rand = jnp.asarray(np.resize(A_mid, (n_bare,) + A_mid.shape[1:]))
-    bare = chunked(jax.jit(jax.vmap(jnp.linalg.eigvals)), 1000)
+    bare = chunked(la.eigvals, 1000)
     print(f"{which}: (a) root locus", flush=True)
     nrl = max(1, n_designs // 10)          # the exact-Jacobian locus on a tenth of the designs
     t_rl_exact = measure("rootlocus_exact_jacobian", rl_exact, *(a[:nrl] for a in x), reps=1)
@@ -167,16 +184,21 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         return st.critical_speed(build(*d), bracket=BRACKET, n_sweep=N_SWEEP, states=idx,
                                  linearization=linearization)
 
-    cs = chunked(jax.jit(jax.vmap(cs_one)))
+    cs = chunked(cs_one)
     t_cs = measure("critical_speed", cs, *x)
     r = cs(*x)
     status = np.asarray(r.status)
     out["critical_speeds_per_s"] = n_designs / t_cs
+    out["n_devices"] = len(jax.devices())
+    if len(jax.devices()) > 1:
+        cs1 = chunked(cs_one, devices=jax.devices()[:1])
+        t_cs1 = measure("critical_speed_1_device", cs1, *x, reps=1)
+        out["critical_speeds_per_s_1_device"] = n_designs / t_cs1
     out["status_counts"] = {st.STATUS[i]: int(c) for i, c in enumerate(np.bincount(status, minlength=6)) if c}
     out["max_residual_converged"] = float(np.max(np.where(np.isin(status, [0, 1]), np.asarray(r.residual), 0)))
     # cost split: expansion (above), the sweep's eigenvalues, the rest (Newton, checks)
-    sweep_A = chunked(jax.jit(jax.vmap(lambda *d: jnp.linalg.eigvals(
-        st.speed_expansion(build(*d), BRACKET, states=idx)(jnp.linspace(*BRACKET, N_SWEEP))))))
+    sweep_A = chunked(lambda *d: la.eigvals(
+        st.speed_expansion(build(*d), BRACKET, states=idx)(jnp.linspace(*BRACKET, N_SWEEP))))
     t_sweep = measure("expansion_plus_sweep_eigvals", sweep_A, *x)
     out["cost_split_s_per_design"] = {"speed_expansion": t_exp / n_designs,
                                       "sweep_eigvals": (t_sweep - t_exp) / n_designs,
@@ -184,7 +206,7 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
     # the same algorithm with an exact Jacobian at every sweep point / Newton step
     nb = min(n_bisect, n_designs)
     ne = min(20, nb)
-    cs_exact = chunked(jax.jit(jax.vmap(lambda *d: cs_one(*d, linearization="exact"))), 10)
+    cs_exact = chunked(lambda *d: cs_one(*d, linearization="exact"), 10)
     t_cse = measure("critical_speed_exact_linearization", cs_exact, *(a[:ne] for a in x), reps=1)
     out["critical_speeds_exact_linearization_per_s"] = ne / t_cse
     out["exact_linearization_designs"] = ne
@@ -192,7 +214,7 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
 
     def bisect(*d, steps=40):
         mdl = build(*d)
-        f = lambda v: st.hopf_margin(jnp.linalg.eigvals(st.linearize(mdl, v, states=idx)), threshold=0.0)[0]  # noqa
+        f = lambda v: st.hopf_margin(la.eigvals(st.linearize(mdl, v, states=idx)), threshold=0.0)[0]  # noqa
 
         def body(_, ab):
             a, b = ab
@@ -203,7 +225,7 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         a, b = jax.lax.fori_loop(0, steps, body, (jnp.asarray(BRACKET[0]), jnp.asarray(BRACKET[1])))
         return 0.5 * (a + b)
 
-    bs = chunked(jax.jit(jax.vmap(bisect)), 25)
+    bs = chunked(bisect, 50)
     t_bs = measure("bisection_40_exact", bs, *(a[:nb] for a in x), reps=1)
     vb = np.asarray(bs(*(a[:nb] for a in x)))
     ok = np.isin(status[:nb], [0, 1])
@@ -249,10 +271,11 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
 def table(c):
     rows = [("root-locus points/s, speed expansion + eigvals", c["rootlocus_points_per_s"]),
             ("root-locus points/s, exact Jacobian per point", c["rootlocus_exact_jacobian_points_per_s"]),
-            ("bare batched eigvals/s (same size)", c["bare_eigvals_per_s"]),
+            ("bare eigvals/s (same size, same sharding)", c["bare_eigvals_per_s"]),
             ("ratio root locus / bare eigvals (target >= 0.9)", c["rootlocus_ratio_vs_eigvals"]),
             ("  the same with an exact Jacobian per point", c["rootlocus_exact_jacobian_ratio_vs_eigvals"]),
-            ("critical speeds/s (target >= 1000)", c["critical_speeds_per_s"]),
+            (f"critical speeds/s on {c['n_devices']} device(s) (target >= 1000)", c["critical_speeds_per_s"]),
+            ("  the same on 1 device", c.get("critical_speeds_per_s_1_device", c["critical_speeds_per_s"])),
             ("  same algorithm, exact Jacobian per step", c["critical_speeds_exact_linearization_per_s"]),
             ("bisection (40 x exact Jacobian + eigvals)/s", c["bisection_per_s"]),
             ("speed-up vs bisection", c["bisection_ratio"]),

@@ -1,9 +1,12 @@
 """Test-session settings.
 
-Batched LAPACK (eig/eigvals under vmap) on XLA:CPU with the multi-threaded Eigen pool
-has deadlocked and crashed on this 2-core class of machine (JAX-NOTES pitfall 6; seen
-again in the full suite here).  Single-threaded Eigen avoids it; the flag must be set
-before the first computation, which is why it lives here (notebook kernels inherit it).
+Batched LAPACK (eig/eigvals under vmap) on XLA:CPU deadlocked on this 2-core class of
+machine: jaxlib's batched kernels block pool threads on chunks queued to the same pool.
+The library now routes its LAPACK calls through jaxrail._linalg, which avoids it (see
+docs/conventions.md, "Batched LAPACK on CPU"); single-threaded Eigen is kept for the
+suite as a second guard for reference code in tests and notebooks that calls jnp.linalg
+directly.  The flag must be set before the first computation, which is why it lives here
+(notebook kernels inherit it).
 """
 
 import gc

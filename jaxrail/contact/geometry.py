@@ -55,6 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from jaxrail._linalg import solve_small
 from jaxrail._spline import CubicSpline
 from jaxrail.contact.profile import Profile
 from jaxrail.contact.table import ContactTable
@@ -381,7 +382,7 @@ def _solve_one(y: Array, left: _Side, right: _Side, *, iterations: int, sep: flo
     # one differentiable Newton step: exact implicit derivative at convergence
     J = jax.jacfwd(_residual)(v, y, left, right, with_roll)
     F = _residual(v, y, left, right, with_roll)
-    dv = jnp.linalg.solve(J, F)
+    dv = solve_small(J, F)
     v = v - dv
     # converged: the polish step was small (same branch) and the system is satisfied after it
     # Residuals scaled to their physical tolerance: tangency (slope mismatch) 1e-6 rad, gaps 1e-9 m

@@ -10,10 +10,10 @@ The population is the leading axis of any of: ``values`` (leaves put into ``mode
 member), speeds (``speed_batched=True``) and initial states (``x0_batched=True``).  Unbatched
 inputs are shared by every member.
 
-Devices: each chunk is split evenly across ``devices`` (default ``jax.devices()``, every
-device of every process) by `jax.shard_map` over a 1-D mesh with axis ``"batch"``; each
-device runs `jax.vmap` of `simulate` on its slice, so a device's loop finishes on its
-own.  With one device this is plain `vmap`.  Chunks (``chunk_size`` members, padded to a
+Devices (through `jaxrail.parallel.population_map`): each chunk is split evenly across
+``devices`` (default ``jax.devices()``, every device of every process) by `jax.shard_map`
+over a 1-D mesh with axis ``"batch"``; each device runs `jax.vmap` of `simulate` on its
+slice, so a device's loop finishes on its own.  With one device this is plain `vmap`.  Chunks (``chunk_size`` members, padded to a
 multiple of the device count by repeating the last member) run one after the other and
 are copied to host memory, so populations larger than device memory work; every chunk
 has the same shape, so there is one compilation.
@@ -26,16 +26,13 @@ built with ``jax.make_array_from_callback`` and results gathered with
 
 from __future__ import annotations
 
-import sys
-import time
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+from jaxrail.parallel import leading_size, population_map
 from jaxrail.simulate.solution import Solution
 from jaxrail.simulate.solve import simulate
 
@@ -58,15 +55,11 @@ def stack(items: Sequence[Any]) -> Any:
     return eqx.combine(stacked, st0)
 
 
-def _leading(tree, name) -> int | None:
-    sizes = {int(np.shape(x)[0]) for x in jax.tree.leaves(eqx.filter(tree, eqx.is_array)) if np.ndim(x) > 0}
-    leaves = [x for x in jax.tree.leaves(eqx.filter(tree, eqx.is_array))]
-    if not leaves:
-        raise ValueError(f"simulate_batch: {name} is marked batched but has no array leaves")
-    if any(np.ndim(x) == 0 for x in leaves) or len(sizes) != 1:
-        raise ValueError(f"simulate_batch: every array leaf of {name} needs the same leading population axis, "
-                         f"got leading sizes {sorted(sizes)}")
-    return sizes.pop()
+def _leading(tree, name) -> int:
+    try:
+        return leading_size(tree, name)
+    except ValueError as e:
+        raise ValueError(f"simulate_batch: {e}") from None
 
 
 def population_size(batched: dict) -> int:
@@ -88,66 +81,6 @@ def _member(shared: dict, b: dict) -> Solution:
     speed = b["speed"] if "speed" in b else shared["speed"]
     x0 = b["x0"] if "x0" in b else shared["x0"]
     return simulate(model, track, speed, shared["t_final"], x0=x0, **shared["kw"])
-
-
-@eqx.filter_jit
-def _run_vmap(shared, bat):
-    return jax.vmap(lambda b: _member(shared, b))(bat)
-
-
-def _sharded_runner(mesh: Mesh):
-    @eqx.filter_jit
-    def run(shared, bat):
-        dyn_s, st_s = eqx.partition(shared, eqx.is_array)
-        dyn_b, st_b = eqx.partition(bat, eqx.is_array)
-
-        def body(ds, db):
-            s = eqx.combine(ds, st_s)
-            sols = jax.vmap(lambda x: _member(s, eqx.combine(x, st_b)))(db)
-            return sols
-
-        f = jax.shard_map(body, mesh=mesh, in_specs=(P(), P("batch")), out_specs=P("batch"), check_vma=False)
-        return f(dyn_s, dyn_b)
-    return run
-
-
-_RUNNERS: dict = {}
-
-
-def _runner_for(devices) -> Callable:
-    key = tuple(d.id for d in devices)
-    if key not in _RUNNERS:
-        _RUNNERS[key] = _sharded_runner(Mesh(np.asarray(devices), ("batch",)))
-    return _RUNNERS[key]
-
-
-def _slice(tree, start, stop, pad_to):
-    def cut(x):
-        x = np.asarray(x)[start:stop]
-        n = x.shape[0]
-        if n < pad_to:
-            x = np.concatenate([x, np.repeat(x[-1:], pad_to - n, axis=0)], axis=0)
-        return x
-    dyn, st = eqx.partition(tree, eqx.is_array)
-    return eqx.combine(jax.tree.map(cut, dyn), st)
-
-
-def _to_global(tree, mesh: Mesh, spec):
-    sharding = NamedSharding(mesh, spec)
-    dyn, st = eqx.partition(tree, eqx.is_array)
-    if jax.process_count() > 1:
-        put = lambda x: jax.make_array_from_callback(np.shape(x), sharding, lambda idx: np.asarray(x)[idx])  # noqa
-    else:
-        put = lambda x: jax.device_put(x, sharding)  # noqa
-    return eqx.combine(jax.tree.map(put, dyn), st)
-
-
-def _to_host(tree):
-    dyn, st = eqx.partition(tree, eqx.is_array)
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-        dyn = multihost_utils.process_allgather(dyn, tiled=True)
-    return eqx.combine(jax.tree.map(np.asarray, dyn), st)
 
 
 def simulate_batch(model, track=None, speed: Any = None, t_final: float | None = None, *, where=None,
@@ -199,32 +132,8 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
                 bat[name] = jnp.asarray(bat[name], dtype=jnp.result_type(float))
             if name == "x0":
                 bat[name] = jnp.asarray(bat[name], dtype=jnp.result_type(float))
-    n = population_size(bat)
-    devices = list(jax.devices() if devices is None else devices)
-    n_dev = len(devices)
-    chunk = n if chunk_size is None else int(chunk_size)
-    if chunk < 1:
+    population_size(bat)
+    if chunk_size is not None and int(chunk_size) < 1:
         raise ValueError(f"simulate_batch: chunk_size must be >= 1, got {chunk_size}")
-    chunk = min(chunk, n)
-    chunk = -(-chunk // n_dev) * n_dev
-    n_chunks = -(-n // chunk)
-    results = []
-    t_start = time.perf_counter()
-    for k in range(n_chunks):
-        lo, hi = k * chunk, min((k + 1) * chunk, n)
-        part = _slice(bat, lo, hi, chunk)
-        if n_dev == 1:
-            out = _run_vmap(shared, jax.device_put(part, devices[0]))
-        else:
-            mesh = Mesh(np.asarray(devices), ("batch",))
-            out = _runner_for(devices)(_to_global(shared, mesh, P()), _to_global(part, mesh, P("batch")))
-        out = _to_host(out)
-        results.append(jax.tree.map(lambda x, m=hi - lo: x[:m], out))
-        if progress:
-            el = time.perf_counter() - t_start
-            rate = hi * float(t_final) / el
-            print(f"simulate_batch: chunk {k + 1}/{n_chunks}, {hi}/{n} members, {el:.1f} s, "
-                  f"{rate:.1f} member*sim-s/s", file=sys.stderr, flush=True)
-    if len(results) == 1:
-        return results[0]
-    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *results)
+    return population_map(_member, shared, bat, chunk_size=chunk_size, devices=devices, progress=progress,
+                          label="simulate_batch", unit=("member*sim-s", float(t_final)))

@@ -4,6 +4,7 @@
     m = jr.stability.modes(model, speed=300 / 3.6)        # eigenvalues, ζ, f, shapes, kind
     rl = jr.stability.root_locus(model, speeds)           # tracked loci
     vc = jr.stability.critical_speed(model, bracket=(20, 150))   # differentiable
+    vb = jr.stability.critical_speed_batch(model, where=..., values=...)   # sharded population
 
 Sign convention: damping ratio ζ = −Re λ/|λ| (positive = damped).
 """
@@ -12,6 +13,7 @@ from jaxrail.stability.critical_speed import (CS_FALLBACK, CS_NEWTON, CS_NO_CROS
                                               CS_NOT_CONVERGED, CS_UNSTABLE_AT_LOWER, LINEARIZATIONS, STATUS,
                                               CriticalSpeed, SpeedExpansion, critical_speed, hopf_margin,
                                               speed_expansion)
+from jaxrail.stability.critical_speed_batch import critical_speed_batch
 from jaxrail.stability.equilibrium import Equilibrium, equilibrium
 from jaxrail.stability.linearize import LATERAL_DOFS, equivalent_clearance_stiffness, lateral_indices, linearize
 from jaxrail.stability.modes import (HUNTING_KINDS, KINDS, Modes, classify, damping_ratio, eig, frequency,
@@ -22,6 +24,6 @@ from jaxrail.stability.root_locus import (RootLocus, root_locus, thmm, track_mod
 __all__ = ["equilibrium", "Equilibrium", "linearize", "lateral_indices", "equivalent_clearance_stiffness",
            "LATERAL_DOFS", "modes", "Modes", "eig", "classify", "damping_ratio", "frequency", "kind_codes",
            "min_damping_ratio", "KINDS", "HUNTING_KINDS", "root_locus", "RootLocus", "track_modes", "thmm",
-           "velocity_jump", "with_conicity", "critical_speed", "CriticalSpeed", "hopf_margin", "STATUS",
+           "velocity_jump", "with_conicity", "critical_speed", "critical_speed_batch", "CriticalSpeed", "hopf_margin", "STATUS",
            "CS_NEWTON", "CS_FALLBACK", "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED",
            "CS_NONFINITE", "speed_expansion", "SpeedExpansion", "LINEARIZATIONS"]

@@ -30,10 +30,10 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Complex, Float, Int
 
+from jaxrail import _linalg as la
 from jaxrail.stability._common import check_model, coordinate_inertia, state_indices
 from jaxrail.stability.linearize import linearize
 from jaxrail.stability.modes import (KINDS, _energy, _meta, _OSC_TOL, classify, damping_ratio, eig,
@@ -360,11 +360,12 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     def exact_Aphi(v, phi):
         return _jvp_states(msg, v, xa, x_eq_static, idx, phi)
 
-    def margin(A):
+    def margin(A, where=None):
+        # ``where``: members that need it (the others skip the LAPACK call; see _linalg)
         if codes is None:
-            lam = jnp.linalg.eigvals(A)
+            lam = la.eigvals(A, where=where)
             return hopf_margin(lam, threshold=zt, min_frequency=min_frequency)
-        lam, V = jnp.linalg.eig(A)
+        lam, V = la.eig(A, where=where)
         V = V / jnp.linalg.norm(V, axis=0, keepdims=True)
         e, amp = _energy(lam, V, meta, inertia)
         ok = jnp.isin(classify(lam, e, amp, meta), codes)
@@ -386,17 +387,17 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     eye = jnp.eye(m_dim, dtype=cdtype)
 
     # ---- 2. start: inverse iteration for the eigenvector at v_R
-    def inverse_vectors(A, lam):
+    def inverse_vectors(A, lam, where=None):
         shift = lam + 1e-9 * (1 + jnp.abs(lam)) * (1 + 1j)
-        lu = jsl.lu_factor(A.astype(cdtype) - shift * eye)
+        lu = la.lu_factor(A.astype(cdtype) - shift * eye, where=where)
         b = jnp.ones(m_dim, cdtype) / np.sqrt(m_dim)
         phi = b
         for _ in range(2):
-            phi = jsl.lu_solve(lu, phi)
+            phi = la.lu_solve(lu, phi, where=where)
             phi = phi / jnp.linalg.norm(phi)
         w = b
         for _ in range(2):
-            w = jsl.lu_solve(lu, w, trans=2)
+            w = la.lu_solve(lu, w, trans=2, where=where)
             w = w / jnp.linalg.norm(w)
         ok = jnp.all(jnp.isfinite(phi)) & jnp.all(jnp.isfinite(w))
         return jnp.where(ok, phi, b), jnp.where(ok, w, b)
@@ -421,8 +422,8 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         F = jnp.concatenate([jnp.real(r1), jnp.imag(r1), jnp.real(r2)[None], jnp.imag(r2)[None]])
         return F, J
 
-    def step(J, F):
-        dz = jnp.linalg.solve(J, -F)
+    def step(J, F, where=None):
+        dz = la.solve(J, -F, where=where)
         good = jnp.all(jnp.isfinite(dz))
         dz = jnp.where(good, dz, 0.0)
         return dz[:m_dim] + 1j * dz[m_dim:2 * m_dim], dz[-2], dz[-1], good
@@ -431,7 +432,7 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         phi, om, v, it, done, ok, c = carry
         A, dA = A_dA(v)
         F, J = bordered(A, dA, phi, om, c)
-        dphi, dom, dv, good = step(J, F)
+        dphi, dom, dv, good = step(J, F, where=~done)
         # damp steps that leave a generous neighbourhood of the bracket
         dv = jnp.clip(dv, -(vR - vL), (vR - vL))
         phi_n, om_n, v_n = phi + dphi, om + dom, jnp.clip(v + dv, 0.5 * vL, 2.0 * vR)
@@ -445,7 +446,7 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         init = (phi_s.astype(cdtype), jnp.abs(jnp.imag(lam_s)), v_s, jnp.zeros((), jnp.int32), skip,
                 jnp.array(True), phi_s.astype(cdtype))
         phi_N, om_N, v_N, it_N, done_N, good_N, _ = jax.lax.while_loop(newton_cond, newton_body, init)
-        m_at, lam_at = margin(A_of(v_N))
+        m_at, lam_at = margin(A_of(v_N), where=~skip)
         slack = 1e-9 * vR
         ok = (done_N & good_N & (v_N >= vL - slack) & (v_N <= vR + slack) & (jnp.abs(m_at) <= 1e-6)
               & (om_N > 0))
@@ -463,7 +464,7 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         npass, phi_s, lam_s, v_s, om_N, v_N, it_N, ok, active = carry
         om_n, v_n, it_n, ok_n, m_at, lam_at = newton(phi_s, lam_s, v_s, ~active)
         again = active & ~ok_n & (m_at < 0) & (v_n >= vL) & (v_n <= vR) & (npass < 1)
-        phi_r, _ = inverse_vectors(A_of(v_n), lam_at)
+        phi_r, _ = inverse_vectors(A_of(v_n), lam_at, where=again)
         upd = active
         return (npass + 1, jnp.where(again, phi_r, phi_s), jnp.where(again, lam_at, lam_s),
                 jnp.where(again, v_n, v_s), jnp.where(upd, om_n, om_N), jnp.where(upd, v_n, v_N),
@@ -477,17 +478,17 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
 
     # Illinois regula falsi on the margin in [vL, vR]
     def fb_body(carry):
-        a, b, fa, fb, la, lb, side, it, done = carry
+        a, b, fa, fb, lam_a, lam_b, side, it, done = carry
         x = (a * fb - b * fa) / jnp.where(fb != fa, fb - fa, 1.0)
         x = jnp.where((x > a) & (x < b), x, 0.5 * (a + b))
-        fx, lx = margin(A_of(x))
+        fx, lx = margin(A_of(x), where=~done)
         left = jnp.sign(fx) == jnp.sign(fa)
         a_n, fa_n = jnp.where(left, x, a), jnp.where(left, fx, jnp.where(side == 1, 0.5 * fa, fa))
         b_n, fb_n = jnp.where(left, b, x), jnp.where(left, jnp.where(side == -1, 0.5 * fb, fb), fx)
-        la_n, lb_n = jnp.where(left, lx, la), jnp.where(left, lb, lx)
+        lam_a_n, lam_b_n = jnp.where(left, lx, lam_a), jnp.where(left, lam_b, lx)
         side_n = jnp.where(left, -1, 1).astype(jnp.int32)
         conv = (b_n - a_n <= 4 * tol * b_n) | (fx == 0)
-        return a_n, b_n, fa_n, fb_n, la_n, lb_n, side_n, it + 1, conv
+        return a_n, b_n, fa_n, fb_n, lam_a_n, lam_b_n, side_n, it + 1, conv
 
     def fb_cond(carry):
         return (carry[7] < fallback_steps) & ~carry[8]

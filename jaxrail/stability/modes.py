@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
+from jaxrail import _linalg as la
 from jaxrail.stability._common import check_model, check_speed, coordinate_inertia, state_indices
 from jaxrail.stability.linearize import linearize
 
@@ -69,15 +70,15 @@ def eig(A: Float[Array, "m m"]):
     The tangent of each eigenvalue is wᵢᴴ dA vᵢ (w = rows of V⁻¹), exact for distinct
     eigenvalues; eigenvectors are treated as constants by differentiation.
     """
-    lam, V = jnp.linalg.eig(A)
+    lam, V = la.eig(A)
     return lam, V
 
 
 @eig.defjvp
 def _eig_jvp(primals, tangents):
     (A,), (dA,) = primals, tangents
-    lam, V = jnp.linalg.eig(A)
-    W = jnp.linalg.inv(V)
+    lam, V = la.eig(A)
+    W = la.inv(V)
     dlam = jnp.einsum("ij,jk,ki->i", W, dA.astype(V.dtype), V)
     return (lam, V), (dlam, jnp.zeros_like(V))
 

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
+from jaxrail import _linalg as la
 from jaxrail.stability._common import check_model, check_speed, coordinate_inertia, state_indices
 from jaxrail.stability.linearize import linearize
 from jaxrail.stability.modes import HUNTING_KINDS, KINDS, _analyse, _meta, kind_codes
@@ -199,7 +200,7 @@ def _root_locus(model, path, speeds, x_eq, *, update, where, idx, track, name):
     def point(p, v):
         mdl = make(p)
         A = linearize(mdl, v, x_eq, states=idx)
-        lam, V = jnp.linalg.eig(A)
+        lam, V = la.eig(A)
         return _analyse(A, lam, V, v, meta, inertia, names)
 
     ms = jax.vmap(point)(path, speeds)

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from jaxrail._linalg import solve_small
 from jaxrail._smooth import softplus
 from jaxrail.contact.creep import CreepLaw, Polach
 from jaxrail.contact.hertz import hertz_ellipse
@@ -411,7 +412,7 @@ class VehicleModel(eqx.Module):
                 return jnp.atleast_1d(total)
             A = jnp.stack([jnp.ones_like(x), x])
             rhs = jnp.stack([total, total * x_cg])
-            return A.T @ jnp.linalg.solve(A @ A.T, rhs)
+            return A.T @ solve_small(A @ A.T, rhs)
 
         bogie_loads = share(p.carbody.mass * g, xb, jnp.zeros((), xb.dtype))          # (nb,)
         frame_total = bogie_loads + p.frame.mass * g
