@@ -78,24 +78,40 @@ def _sequential(fn):
     return seq
 
 
-def sequential_on_cpu(fn):
+def sequential_on_cpu(fn, core_ndims: tuple[int, ...] = (2,)):
     """Wrap an array function (positional array arguments only) so that, on the CPU
     backend, `jax.vmap` of it is a sequential loop of unbatched calls (see the module
-    docstring); elsewhere it is ``fn`` itself.  The wrapper takes an extra keyword
-    ``where`` (bool scalar, batched like the arguments): on CPU the call is skipped
-    (zeros returned) where it is False — inside a vmapped `jax.lax.while_loop` this stops
+    docstring); elsewhere it is ``fn`` itself.
+
+    ``core_ndims``: the rank of each argument for one problem (2 for a matrix, 1 for a
+    vector).  Extra leading axes on the arguments are a batch too (as in `jnp.linalg`):
+    they are mapped with `jax.vmap`, so they also loop.  The wrapper takes a keyword
+    ``where`` (bool, broadcast against the batch): on CPU the call is skipped (zeros
+    returned) where it is False — inside a vmapped `jax.lax.while_loop` this stops
     finished batch members from paying for the kernel; elsewhere the result is zeroed.
     The result is primal-only on CPU."""
     seq = _sequential(fn)
 
-    def wrapped(*args, where=None):
-        active = jnp.asarray(True) if where is None else jnp.asarray(where, bool)
+    def call(*args_and_mask):
+        *args, active = args_and_mask
         if jax.default_backend() == "cpu":
             return seq(*args, active)
         out = fn(*args)
-        if where is None:
-            return out
         return jax.tree_util.tree_map(lambda o: jnp.where(active, o, jnp.zeros_like(o)), out)
+
+    def wrapped(*args, where=None):
+        args = tuple(jnp.asarray(a) for a in args)
+        if len(args) != len(core_ndims):
+            raise TypeError(f"expected {len(core_ndims)} array arguments, got {len(args)}")
+        batch = args[0].shape[:args[0].ndim - core_ndims[0]]
+        for a, k in zip(args, core_ndims):
+            if a.ndim < k or a.shape[:a.ndim - k] != batch:
+                raise ValueError(f"argument shapes {[x.shape for x in args]} do not share the batch shape {batch}")
+        active = jnp.broadcast_to(jnp.asarray(True if where is None else where, bool), batch)
+        f = call
+        for _ in batch:
+            f = jax.vmap(f)
+        return f(*args, active)
 
     wrapped.__name__ = getattr(fn, "__name__", "sequential")
     wrapped.__doc__ = fn.__doc__
@@ -128,10 +144,11 @@ def _lu_solve(lu, piv, b, trans):
 
 _eig_cpu = sequential_on_cpu(_eig)
 _eigvals_cpu = sequential_on_cpu(_eigvals)
-_solve_cpu = sequential_on_cpu(_solve)
+_solve_cpu = sequential_on_cpu(_solve, (2, 1))
 _inv_cpu = sequential_on_cpu(_inv)
 _lu_factor_cpu = sequential_on_cpu(_lu_factor)
-_lu_solve_cpu = {t: sequential_on_cpu(lambda lu, piv, b, t=t: _lu_solve(lu, piv, b, t)) for t in (0, 1, 2)}
+_lu_solve_cpu = {t: sequential_on_cpu(lambda lu, piv, b, t=t: _lu_solve(lu, piv, b, t), (2, 1, 1))
+                 for t in (0, 1, 2)}
 
 
 def eig(A: Float[Array, "m m"], *, where=None):
@@ -147,7 +164,7 @@ def eigvals(A: Float[Array, "m m"], *, where=None):
 
 
 def solve(A, b, *, where=None):
-    """x with A x = b for one matrix and a vector (or matrix) right-hand side, as
+    """x with A x = b, A (..., m, m) and a vector right-hand side b (..., m), as
     `jnp.linalg.solve` (primal-only on CPU; ``where`` as `sequential_on_cpu`)."""
     return _solve_cpu(A, b, where=where)
 

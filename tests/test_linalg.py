@@ -135,3 +135,19 @@ def test_two_cpu_devices_batched_eig_and_critical_speed_batch_no_deadlock():
     assert float(line[1]) < 1e-10
     assert float(line[2]) <= 1e-12
     assert line[3] == "[0, 0, 0, 0, 0, 0, 0]"
+
+
+def test_leading_batch_axes_loop_too():
+    # an unbatched call on a stack of matrices must not reach the batched LAPACK kernel
+    ev = la.eigvals(A5.reshape(2, 3, 5, 5))
+    ref = np.linalg.eigvals(np.asarray(A5)).reshape(2, 3, 5)
+    np.testing.assert_allclose(np.sort_complex(np.asarray(ev).reshape(6, 5)), np.sort_complex(ref.reshape(6, 5)),
+                               rtol=1e-10, atol=1e-12)
+    jaxpr = str(jax.make_jaxpr(la.eigvals)(A5))
+    assert "custom_vmap" in jaxpr or "scan" in jaxpr or jax.default_backend() != "cpu"
+    x = la.solve(A5, B5, where=jnp.arange(6) % 2 == 0)
+    ref_x = np.linalg.solve(np.asarray(A5), np.asarray(B5)[..., None])[..., 0]
+    np.testing.assert_allclose(np.asarray(x)[::2], ref_x[::2], rtol=1e-10)
+    assert float(jnp.max(jnp.abs(x[1::2]))) == 0.0
+    with pytest.raises(ValueError, match="batch shape"):
+        la.solve(A5, B5[:3])
