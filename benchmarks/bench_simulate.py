@@ -6,7 +6,10 @@ compilation).  Baseline: scipy.integrate.solve_ivp (RK45, rtol 1e-6, atol 1e-8) 
 jitted rhs for one design.  Writes benchmarks/results/bench_simulate.json.
 
     python benchmarks/bench_simulate.py [--quick] [--batches 1 64 256 1024] [--t-sim 0.5]
-                                        [--float32-batches 256]
+                                        [--float32-batches 256] [--devices D]
+
+The populations run through `simulate_batch`, sharded over D XLA:CPU devices (default: one
+per core, see benchmarks/_cpu_devices.py); batch 1 and the scipy baseline use one design.
 
 The float32 rows run in a subprocess with JAXRAIL_X64=0 (the dtype is process-wide); they
 are stored under "float32" with their largest deviation from the float64 run of the same
@@ -23,6 +26,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _cpu_devices import N_CPU_DEVICES  # noqa: F401  (sets XLA_FLAGS before jax)
 
 import equinox as eqx
 import jax
@@ -46,6 +51,8 @@ def _setup():
 
 def _batch(model, track, n, t_sim, **kw):
     vals = jnp.linspace(2e6, 6e6, n)
+    if n < len(jax.devices()):
+        kw.setdefault("devices", jax.devices()[:1])   # a lone design runs on one device
     args = dict(where=WHERE, values=vals, s0=50.0, outputs=OUTS, save_states=False, **kw)
     t = time.perf_counter()
     simulate_batch(model, track, 300 / 3.6, t_sim, **args)
@@ -79,6 +86,8 @@ def main():
     ap.add_argument("--t-sim", type=float, default=None)
     ap.add_argument("--adaptive-batches", type=int, nargs="*", default=None)
     ap.add_argument("--float32-batches", type=int, nargs="*", default=None)
+    ap.add_argument("--devices", type=int, default=None,
+                    help="XLA:CPU devices (default: one per core; read by _cpu_devices at import)")
     ap.add_argument("--child-float32", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child_float32:

@@ -36,26 +36,7 @@ import platform
 import sys
 import time
 
-
-
-def _cpu_devices_from_argv(default: int) -> int:
-    for i, a in enumerate(sys.argv):
-        if a == "--devices" and i + 1 < len(sys.argv):
-            return int(sys.argv[i + 1])
-        if a.startswith("--devices="):
-            return int(a.split("=", 1)[1])
-    return default
-
-
-# One XLA:CPU device per core (set before jax is imported): the populations are sharded
-# across them by `jaxrail.parallel.population_map`, so the single-threaded parts (LAPACK
-# calls, Newton loops) use every core.  The LAPACK calls go through jaxrail._linalg, whose
-# sequential kernels do not deadlock the way jaxlib's batched ones do (the hang this
-# script used to work around with --xla_cpu_multi_thread_eigen=false and chunks of 50).
-N_CPU_DEVICES = _cpu_devices_from_argv(os.cpu_count() or 1)
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + f" --xla_force_host_platform_device_count={N_CPU_DEVICES}").strip()
+from _cpu_devices import N_CPU_DEVICES  # noqa: E402,F401  (sets XLA_FLAGS before jax)
 
 import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
@@ -302,6 +283,8 @@ def main():
     p.add_argument("--speeds", type=int, default=50)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--mini", action="store_true", help="also the 32-state composite test car")
+    p.add_argument("--devices", type=int, default=None,
+                   help="XLA:CPU devices (default: one per core; read by _cpu_devices at import)")
     a = p.parse_args()
     n = a.designs or (100 if a.quick else 1000)
     ns = 20 if a.quick else a.speeds

@@ -228,3 +228,21 @@ def test_fixed_step_default_vs_tight_adaptive_on_irregular_track():
         a, b = np.asarray(fixed.signal(n)), np.asarray(ref.signal(n))
         assert np.sqrt(np.mean(b ** 2)) > 0.1          # a real excitation (m/s^2)
         assert np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)) < 0.01
+
+
+def test_simulate_batch_default_chunks_on_cpu(monkeypatch):
+    # the measured CPU default: CPU_MEMBERS_PER_DEVICE members per device and chunk;
+    # explicit chunk_size wins, and other platforms keep the whole population in one chunk
+    import importlib
+
+    batch = importlib.import_module("jaxrail.simulate.batch")  # jaxrail.simulate is also the function
+
+    seen = {}
+    monkeypatch.setattr(batch, "population_map", lambda fn, shared, bat, **kw: seen.update(kw))
+    model = hunting_model()
+    args = dict(where=WHERE, values=(jnp.ones(3), jnp.ones(3)))
+    batch.simulate_batch(model, None, 50.0, 0.1, **args)
+    expect = batch.CPU_MEMBERS_PER_DEVICE * len(jax.devices()) if jax.devices()[0].platform == "cpu" else None
+    assert seen["chunk_size"] == expect
+    batch.simulate_batch(model, None, 50.0, 0.1, chunk_size=7, **args)
+    assert seen["chunk_size"] == 7

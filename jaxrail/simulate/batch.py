@@ -83,6 +83,10 @@ def _member(shared: dict, b: dict) -> Solution:
     return simulate(model, track, speed, shared["t_final"], x0=x0, **shared["kw"])
 
 
+#: Default members per CPU device and chunk of `simulate_batch` (measured, see its docstring).
+CPU_MEMBERS_PER_DEVICE = 128
+
+
 def simulate_batch(model, track=None, speed: Any = None, t_final: float | None = None, *, where=None,
                    values: Any = None, stacked_model: bool = False, track_batched: bool = False,
                    speed_batched: bool = False, x0: Any = None, x0_batched: bool = False,
@@ -101,8 +105,11 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
             ``lambda m: (m.params.primary.ky, m.params.yaw_damper.damper.damping)``.
             Reuse the same ``where`` object to reuse the compilation.
         x0: initial state(s) ((n_states,) shared or (B, n_states) with ``x0_batched``).
-        chunk_size: members per chunk (default: the whole population); rounded up to a
-            multiple of the device count.
+        chunk_size: members per chunk; rounded up to a multiple of the device count.
+            Default: on CPU `CPU_MEMBERS_PER_DEVICE` (128) per device, elsewhere the whole
+            population.  Measured on 2 CPU devices (full high-speed car, 1024 members):
+            61 design·sim-s/s with 128 per device against 53 with 64 and 48 unchunked
+            (large per-device batches fall out of the caches).
         devices: devices to shard over (default ``jax.devices()``).
         progress: print one line per chunk (members done, elapsed, throughput) to stderr.
         **simulate_kwargs: forwarded to `simulate` (solver, dt, saveat, outputs, ...).
@@ -135,5 +142,9 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
     population_size(bat)
     if chunk_size is not None and int(chunk_size) < 1:
         raise ValueError(f"simulate_batch: chunk_size must be >= 1, got {chunk_size}")
+    if chunk_size is None:
+        devs = jax.devices() if devices is None else list(devices)
+        if devs[0].platform == "cpu":
+            chunk_size = CPU_MEMBERS_PER_DEVICE * len(devs)
     return population_map(_member, shared, bat, chunk_size=chunk_size, devices=devices, progress=progress,
                           label="simulate_batch", unit=("member*sim-s", float(t_final)))
