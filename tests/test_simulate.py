@@ -230,7 +230,7 @@ def test_fixed_step_default_vs_tight_adaptive_on_irregular_track():
         assert np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)) < 0.01
 
 
-def test_simulate_batch_default_chunks_on_cpu(monkeypatch):
+def test_simulate_batch_default_chunks_on_cpu(monkeypatch, hunting_model):
     # the measured CPU default: CPU_MEMBERS_PER_DEVICE members per device and chunk;
     # explicit chunk_size wins, and other platforms keep the whole population in one chunk
     import importlib
@@ -239,7 +239,7 @@ def test_simulate_batch_default_chunks_on_cpu(monkeypatch):
 
     seen = {}
     monkeypatch.setattr(batch, "population_map", lambda fn, shared, bat, **kw: seen.update(kw))
-    model = hunting_model()
+    model = hunting_model
     args = dict(where=WHERE, values=(jnp.ones(3), jnp.ones(3)))
     batch.simulate_batch(model, None, 50.0, 0.1, **args)
     expect = batch.CPU_MEMBERS_PER_DEVICE * len(jax.devices()) if jax.devices()[0].platform == "cpu" else None
