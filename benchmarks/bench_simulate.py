@@ -4,6 +4,9 @@ Full high-speed car (config "full", 52 states), Polach creep, S1002/UIC60 table,
 irregularities, 300 km/h.  Throughput = simulated seconds x designs per wall second (after
 compilation).  Baseline: scipy.integrate.solve_ivp (RK45, rtol 1e-6, atol 1e-8) on the same
 jitted rhs for one design.  Writes benchmarks/results/bench_simulate.json.
+``--quick`` (under a minute on 2 cores, mostly compilation): one design (batch 1) against
+scipy, 0.1 s simulated, no population, adaptive or float32 rows (each population size is
+another ~25 s compilation); writes bench_simulate_quick.json.
 
     python benchmarks/bench_simulate.py [--quick] [--batches 1 64 256 1024] [--t-sim 0.5]
                                         [--float32-batches 256] [--devices D]
@@ -81,7 +84,7 @@ def _scipy(model, track, t_sim):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="smoke run under a minute (see the module docstring)")
     ap.add_argument("--batches", type=int, nargs="*", default=None)
     ap.add_argument("--t-sim", type=float, default=None)
     ap.add_argument("--adaptive-batches", type=int, nargs="*", default=None)
@@ -95,8 +98,8 @@ def main():
         rows = [_batch(model, track, n, a.t_sim) for n in a.batches]
         print("JSON" + json.dumps(dict(dtype=str(jnp.result_type(float)), fixed=rows)))
         return
-    batches = a.batches or ([1, 16] if a.quick else [1, 64, 256, 1024])
-    ad_batches = a.adaptive_batches if a.adaptive_batches is not None else ([1] if a.quick else [1, 64])
+    batches = a.batches or ([1] if a.quick else [1, 64, 256, 1024])
+    ad_batches = a.adaptive_batches if a.adaptive_batches is not None else ([] if a.quick else [1, 64])
     t_sim = a.t_sim or (0.1 if a.quick else 0.5)
     model, track = _setup()
     dev = jax.devices()[0]
@@ -147,7 +150,7 @@ def main():
         print(f"GPU batch 16384: {r['throughput']:.1f} design*sim-s/s")
     print(f"ratio vs scipy per design (batch 1): {res['ratio_vs_scipy_per_design']:.2f}; best batch: "
           f"{res['ratio_vs_scipy_best_batch']:.2f}; peak RSS {res['peak_rss_MB']:.0f} MB")
-    out = Path(__file__).parent / "results" / "bench_simulate.json"
+    out = Path(__file__).parent / "results" / ("bench_simulate_quick.json" if a.quick else "bench_simulate.json")
     for r in res["fixed"] + res["adaptive"] + res.get("float32", {}).get("fixed", []):
         r.pop("frame_ay_member0", None)
     out.write_text(json.dumps(res, indent=2))

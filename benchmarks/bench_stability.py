@@ -22,7 +22,10 @@ c ∈ [2, 7] MN s/m.
     Jacobian per step (40 steps), and the cost split (expansion / sweep eigenvalues / rest);
 (c) cost of the full gradient of the critical speed (every leaf of the model) relative to
     the critical speed alone, and relative to central finite differences.
-``--mini`` adds the 32-state composite test car of tests/test_stability_models.py.
+``--mini`` adds the 32-state composite test car of tests/test_stability_models.py;
+``--quick`` runs only that car (100 designs, 20 speeds; ~40 s, a smoke test of every
+section: the high-speed car's programs alone take ~10 min to compile) and writes
+bench_stability_quick.json.
 A GPU section runs when JAX sees a GPU.  Writes benchmarks/results/bench_stability.json
 (keys rootlocus_ratio_vs_eigvals, critical_speeds_per_s, grad_cost_ratio, bisection_ratio).
 """
@@ -278,7 +281,9 @@ def table(c):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--quick", action="store_true", help="100 designs, 20 speeds, 1 repeat")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run under a minute: the 32-state composite test car only, 100 designs, 20 speeds, "
+                        "1 repeat (the high-speed car alone needs ~10 min of compilation)")
     p.add_argument("--designs", type=int, default=None)
     p.add_argument("--speeds", type=int, default=50)
     p.add_argument("--repeats", type=int, default=3)
@@ -294,10 +299,11 @@ def main():
     res = {"machine": platform.platform(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
            "cpu_count": os.cpu_count(), "jax": jax.__version__, "dtype": str(jnp.result_type(float)),
            "quick": a.quick}
-    res["cpu"] = run("high_speed_car", n, ns, reps, nb, min(n, CHUNK))
+    which = "mini_car" if a.quick else "high_speed_car"
+    res["cpu"] = run(which, n, ns, reps, nb, min(n, CHUNK))
     res.update({k: res["cpu"][k] for k in ("rootlocus_ratio_vs_eigvals", "critical_speeds_per_s", "grad_cost_ratio",
                                            "bisection_ratio")})
-    if a.mini:
+    if a.mini and not a.quick:
         res["cpu_mini_car"] = run("mini_car", n, ns, reps, nb, min(n, CHUNK))
     try:
         gpus = jax.devices("gpu")
@@ -305,10 +311,10 @@ def main():
         gpus = []
     if gpus:
         with jax.default_device(gpus[0]):
-            res["gpu"] = {"device": str(gpus[0]), **run("high_speed_car", n, ns, reps, nb, min(n, CHUNK))}
+            res["gpu"] = {"device": str(gpus[0]), **run(which, n, ns, reps, nb, min(n, CHUNK))}
     res["wall_s"] = time.perf_counter() - t0
     table(res["cpu"])
-    if a.mini:
+    if "cpu_mini_car" in res:
         table(res["cpu_mini_car"])
     if "gpu" in res:
         print(f"GPU {res['gpu']['device']}:")
