@@ -266,8 +266,9 @@ def main(argv=None):
         print(f"{r[0]:38s} {r[1]:>12s} {r[2]:>12s} {r[3]:>8s}")
     print(f"agreement: Δr max |jax - numpy| = {agree:.2e} m; conicity max diff = {con_agree:.2e}")
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "bench_contact.json").write_text(json.dumps(res, indent=2))
-    print(f"wrote {RESULTS / 'bench_contact.json'}")
+    out = RESULTS / ("bench_contact_quick.json" if args.quick else "bench_contact.json")  # quick keeps the full
+    out.write_text(json.dumps(res, indent=2))
+    print(f"wrote {out}")
     return res
 
 

@@ -250,7 +250,8 @@ def main():
     print(f"{'grid':<8}{'max err':>10}{'eval/s':>12}")
     for row in acc:
         print(f"{row['grid']:<8}{row['max_abs_error_T']:>10.4f}{row['evals_per_s']:>12.3e}")
-    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "bench_creep.json")
+    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
+                       "bench_creep_quick.json" if args.quick else "bench_creep.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as fh:
         json.dump(res, fh, indent=2)

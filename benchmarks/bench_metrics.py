@@ -367,7 +367,8 @@ def main():
         print("  batched time per index group:")
         for k, v in breakdown.items():
             print(f"    {k:<36}{v:8.3f} s")
-    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "bench_metrics.json")
+    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
+                       "bench_metrics_quick.json" if args.quick else "bench_metrics.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as fh:
         json.dump(res, fh, indent=2)

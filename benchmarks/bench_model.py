@@ -122,7 +122,7 @@ def main(argv=None):
                jacobian_fd_max_rel_diff=rel, n_designs=n_designs, quick=a.quick,
                device=str(jax.devices()[0]), machine=platform.machine(), cpus=os.cpu_count())
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "bench_model.json").write_text(json.dumps(out, indent=2))
+    (RESULTS / ("bench_model_quick.json" if a.quick else "bench_model.json")).write_text(json.dumps(out, indent=2))
     return out
 
 

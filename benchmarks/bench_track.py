@@ -101,7 +101,7 @@ def main():
     print(f"{'quantity':45s} value")
     for k, v in rows.items():
         print(f"{k:45s} {v:.4g}")
-    out = os.path.join(os.path.dirname(__file__), "results", "bench_track.json")
+    out = os.path.join(os.path.dirname(__file__), "results", "bench_track_quick.json" if args.quick else "bench_track.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as fh:
         json.dump(rows | meta, fh, indent=2)
