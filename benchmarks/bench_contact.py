@@ -15,7 +15,9 @@ Measures, in one process, on the S1002 wheel / UIC60 rail at 1:40:
 
 Prints a table and writes benchmarks/results/bench_contact.json with keys
 ``single_table_ms``, ``batch_tables_per_s``, ``batch_ratio_vs_numpy`` (and more).
-Targets (issue 2): (a) < 50 ms; (b) >= 20x the NumPy baseline.
+Targets (issue 2): (a) < 50 ms; (b) >= 20x the NumPy baseline.  ``--quick`` (under a
+minute): 64 variants, one NumPy variant, and the NumPy loop on every 10th shift (41 of 401)
+with its time scaled by 401/41; writes bench_contact_quick.json.
 """
 
 from __future__ import annotations
@@ -188,6 +190,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     batch = args.batch or (64 if args.quick else 1000)
     n_np_variants = 1 if args.quick else 3
+    # --quick: the NumPy loop (the baseline, ~25 s per 401-point table) runs on every 10th
+    # shift (41 points) and its time is scaled by 401/41 (each shift is an independent solve)
+    n_np, stride = (41, 10) if args.quick else (401, 1)
+    np_scale = 401 / n_np
     wheel, rail = jr.contact.s1002(), jr.contact.uic60()
     amps = jnp.linspace(1e-3, 6e-3, 10)
 
@@ -197,9 +203,9 @@ def main(argv=None):
     t_single = best_time(lambda: jr.contact.geometry(wheel, rail).delta_r, 5 if args.quick else 25)
     wy, wz, ry, rz = (np.asarray(a) for a in (wheel.y, wheel.z, rail.y, rail.z))
     t0 = time.perf_counter()
-    dr_np = numpy_table(wy, wz, ry, rz)
-    t_single_np = time.perf_counter() - t0
-    dr_jax = np.asarray(jr.contact.geometry(wheel, rail).delta_r)
+    dr_np = numpy_table(wy, wz, ry, rz, n=n_np)
+    t_single_np = (time.perf_counter() - t0) * np_scale
+    dr_jax = np.asarray(jr.contact.geometry(wheel, rail).delta_r)[::stride]
     agree = float(np.max(np.abs(dr_np - dr_jax)))
 
     # (b) batch of hollow-wear variants in one call
@@ -213,11 +219,12 @@ def main(argv=None):
     tables(depths, widths).delta_r.block_until_ready()
     t_batch = best_time(lambda: tables(depths, widths).delta_r, 1 if args.quick else 2)
     batched = tables(depths, widths)
+    worn = [jr.contact.hollow_wear(wheel, depths[i], widths[i], 0.003) for i in range(n_np_variants)]
+    worn = [(np.asarray(wv.y), np.asarray(wv.z)) for wv in worn]   # profiles built outside the timer
     t0 = time.perf_counter()
-    for i in range(n_np_variants):
-        wv = jr.contact.hollow_wear(wheel, depths[i], widths[i], 0.003)
-        numpy_table(np.asarray(wv.y), np.asarray(wv.z), ry, rz)
-    t_np_per_table = (time.perf_counter() - t0) / n_np_variants
+    for wvy, wvz in worn:
+        numpy_table(wvy, wvz, ry, rz, n=n_np)
+    t_np_per_table = (time.perf_counter() - t0) / n_np_variants * np_scale
     rate = batch / t_batch
     rate_np = 1.0 / t_np_per_table
 

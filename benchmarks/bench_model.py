@@ -12,7 +12,9 @@ the S1002/UIC60 1:40 contact table with Polach creep, all in one process:
     vmapped call — the fastest FD possible in JAX) and the max relative difference.
 
 Prints a table and writes benchmarks/results/bench_model.json with keys ``n_states``,
-``rhs_us``, ``jacobians_per_s`` (and more).
+``rhs_us``, ``jacobians_per_s`` (and more).  ``--quick`` (under a minute): batch 128 and 32
+designs, without the ``prepared`` and batch-1 Jacobian rows (null in bench_model_quick.json),
+the FD check on the first design.
 """
 
 from __future__ import annotations
@@ -69,9 +71,10 @@ def main(argv=None):
     t_rhs1 = _time(rhs1, model, x, min_time=min_time)
     t_rhsb = _time(rhsb, model, xs, min_time=min_time)
     # the parameter-only part hoisted out (as jaxrail.simulate does): rhs(..., prepared=)
+    # (skipped by --quick: each variant below is another ~10 s compilation)
     rhsp = eqx.filter_jit(lambda m, xs: jax.vmap(lambda x: m.rhs(0.0, x, args, prepared=m.prepare()))(xs))
-    t_rhsp = _time(rhsp, model, xs, min_time=min_time)
-    t_rhsb2 = _time(rhsb, model, xs, min_time=min_time)      # again, interleaved (shared machine)
+    t_rhsp = np.nan if a.quick else _time(rhsp, model, xs, min_time=min_time)
+    t_rhsb2 = np.nan if a.quick else _time(rhsb, model, xs, min_time=min_time)  # again, interleaved
 
     jac1 = eqx.filter_jit(lambda m, x: jax.jacfwd(lambda x: m.rhs(0.0, x, args))(x))
     h = jnp.asarray(np.where(np.asarray(lay.kinds) == "internal", 1e-4, 1e-7))
@@ -81,10 +84,8 @@ def main(argv=None):
         f = jax.vmap(lambda dx: m.rhs(0.0, x + dx, args))
         return ((f(E) - f(-E)) / (2 * h[:, None])).T
     fd1 = eqx.filter_jit(fd)
-    t_jac1 = _time(jac1, model, x, min_time=min_time)
-    t_fd1 = _time(fd1, model, x, min_time=min_time)
-    J, Jfd = np.asarray(jac1(model, x)), np.asarray(fd1(model, x))
-    rel = float(np.max(np.abs(J - Jfd) / (np.max(np.abs(J), axis=1, keepdims=True) + 1e-30)))
+    t_jac1 = np.nan if a.quick else _time(jac1, model, x, min_time=min_time)
+    t_fd1 = np.nan if a.quick else _time(fd1, model, x, min_time=min_time)
 
     # designs: vary the yaw damping and primary kx; Jacobians at the equilibrium
     cs = jnp.linspace(1e6, 6e6, n_designs)
@@ -98,6 +99,10 @@ def main(argv=None):
     fdb = eqx.filter_jit(lambda cs, kxs: jax.vmap(lambda c, k: fd(design(c, k), x0))(cs, kxs))
     t_jacb = _time(jacb, cs, kxs, min_time=min_time, max_reps=50)
     t_fdb = _time(fdb, cs, kxs, min_time=min_time, max_reps=50)
+    # jacfwd vs central FD: at the random state (full run) or at the first design (--quick)
+    J, Jfd = ((np.asarray(jacb(cs, kxs))[0], np.asarray(fdb(cs, kxs))[0]) if a.quick
+              else (np.asarray(jac1(model, x)), np.asarray(fd1(model, x))))
+    rel = float(np.max(np.abs(J - Jfd) / (np.max(np.abs(J), axis=1, keepdims=True) + 1e-30)))
 
     rows = [
         ("rhs, batch 1", f"{t_rhs1 * 1e6:.1f} us/eval", f"{1 / t_rhs1:.3g}/s"),
@@ -121,6 +126,7 @@ def main(argv=None):
                fd_jacobians_per_s=n_designs / t_fdb, jacobian_speedup_vs_fd=t_fdb / t_jacb,
                jacobian_fd_max_rel_diff=rel, n_designs=n_designs, quick=a.quick,
                device=str(jax.devices()[0]), machine=platform.machine(), cpus=os.cpu_count())
+    out = {k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in out.items()}  # skipped by --quick
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / ("bench_model_quick.json" if a.quick else "bench_model.json")).write_text(json.dumps(out, indent=2))
     return out
