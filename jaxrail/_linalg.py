@@ -32,6 +32,8 @@ is differentiable, and uses no LAPACK at all.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
@@ -92,11 +94,13 @@ def sequential_on_cpu(fn, core_ndims: tuple[int, ...] = (2,)):
     The result is primal-only on CPU."""
     seq = _sequential(fn)
 
-    def call(*args_and_mask):
+    def call(masked, *args_and_mask):
         *args, active = args_and_mask
         if jax.default_backend() == "cpu":
             return seq(*args, active)
         out = fn(*args)
+        if not masked:  # no where=: the plain kernel, no select on the outputs
+            return out
         return jax.tree_util.tree_map(lambda o: jnp.where(active, o, jnp.zeros_like(o)), out)
 
     def wrapped(*args, where=None):
@@ -108,7 +112,7 @@ def sequential_on_cpu(fn, core_ndims: tuple[int, ...] = (2,)):
             if a.ndim < k or a.shape[:a.ndim - k] != batch:
                 raise ValueError(f"argument shapes {[x.shape for x in args]} do not share the batch shape {batch}")
         active = jnp.broadcast_to(jnp.asarray(True if where is None else where, bool), batch)
-        f = call
+        f = functools.partial(call, where is not None)
         for _ in batch:
             f = jax.vmap(f)
         return f(*args, active)
