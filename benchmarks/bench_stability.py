@@ -125,9 +125,11 @@ def mini_car_designs(n, seed=0):
 def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
     base, build, x = (high_speed_car_designs if which == "high_speed_car" else mini_car_designs)(n_designs)
     idx = st.lateral_indices(base)
+    sp = st.jacobian_sparsity(base, states=idx)     # once, from the concrete base design
     m = int(idx.size)
     out = {"model": which, "states": m, "designs": n_designs, "speeds": n_speeds, "n_sweep": N_SWEEP,
-           "bracket_m_s": BRACKET, "load_start": loadavg()}
+           "bracket_m_s": BRACKET, "load_start": loadavg(),
+           "jacobian_sparsity": {"nnz": sp.nnz, "colours": sp.n_colours}}
     speeds = jnp.linspace(100 / 3.6, 900 / 3.6, n_speeds)
     n_pts = n_designs * n_speeds
     times, compile_s = {}, {}
@@ -142,8 +144,8 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
     rl_exact = chunked(lambda *d: la.eigvals(
         jax.vmap(lambda v: st.linearize(build(*d), v, states=idx))(speeds)))
     rl_fit = chunked(lambda *d: la.eigvals(
-        st.speed_expansion(build(*d), BRACKET, states=idx)(speeds)))
-    expansion = chunked(lambda *d: st.speed_expansion(build(*d), BRACKET, states=idx).coefficients)
+        st.speed_expansion(build(*d), BRACKET, states=idx, sparsity=sp)(speeds)))
+    expansion = chunked(lambda *d: st.speed_expansion(build(*d), BRACKET, states=idx, sparsity=sp).coefficients)
     A_mid = np.asarray(chunked(lambda *d: st.linearize(build(*d), 60.0, states=idx))(*x))
     n_bare = min(n_pts, 10000)            # per-point throughput; memory stays < 200 MB
     rand = jnp.asarray(np.resize(A_mid, (n_bare,) + A_mid.shape[1:]))
@@ -166,7 +168,7 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
 
     def cs_one(*d, linearization="fit-velocity"):
         return st.critical_speed(build(*d), bracket=BRACKET, n_sweep=N_SWEEP, states=idx,
-                                 linearization=linearization)
+                                 linearization=linearization, sparsity=sp)
 
     cs = chunked(cs_one)
     t_cs = measure("critical_speed", cs, *x)
@@ -182,7 +184,8 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
     out["max_residual_converged"] = float(np.max(np.where(np.isin(status, [0, 1]), np.asarray(r.residual), 0)))
     # cost split: expansion (above), the sweep's eigenvalues, the rest (Newton, checks)
     sweep_A = chunked(lambda *d: la.eigvals(
-        st.speed_expansion(build(*d), BRACKET, states=idx)(jnp.linspace(*BRACKET, N_SWEEP))))
+        st.speed_expansion(build(*d), BRACKET, states=idx, sparsity=sp)(
+            jnp.linspace(*BRACKET, N_SWEEP)).astype(jnp.float32)))     # the mixed-precision sweep
     t_sweep = measure("expansion_plus_sweep_eigvals", sweep_A, *x)
     out["cost_split_s_per_design"] = {"speed_expansion": t_exp / n_designs,
                                       "sweep_eigvals": (t_sweep - t_exp) / n_designs,
@@ -227,7 +230,7 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
     batch = eqx.filter_vmap(build)(*(a[:ng] for a in x))
 
     def total(b):
-        return jnp.sum(eqx.filter_vmap(lambda q: st.critical_speed(q, bracket=BRACKET, n_sweep=N_SWEEP,
+        return jnp.sum(eqx.filter_vmap(lambda q: st.critical_speed(q, bracket=BRACKET, n_sweep=N_SWEEP, sparsity=sp,
                                                                   states=idx).speed)(b))
 
     val = eqx.filter_jit(total)

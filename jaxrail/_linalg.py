@@ -151,8 +151,8 @@ _eigvals_cpu = sequential_on_cpu(_eigvals)
 _solve_cpu = sequential_on_cpu(_solve, (2, 1))
 _inv_cpu = sequential_on_cpu(_inv)
 _lu_factor_cpu = sequential_on_cpu(_lu_factor)
-_lu_solve_cpu = {t: sequential_on_cpu(lambda lu, piv, b, t=t: _lu_solve(lu, piv, b, t), (2, 1, 1))
-                 for t in (0, 1, 2)}
+_lu_solve_cpu = {(t, nd): sequential_on_cpu(lambda lu, piv, b, t=t: _lu_solve(lu, piv, b, t), (2, 1, nd))
+                 for t in (0, 1, 2) for nd in (1, 2)}
 
 
 def eig(A: Float[Array, "m m"], *, where=None):
@@ -184,9 +184,13 @@ def lu_factor(A, *, where=None):
 
 
 def lu_solve(lu_and_piv, b, trans: int = 0, *, where=None):
-    """As `jax.scipy.linalg.lu_solve` (``trans`` 0: A x = b, 1: Aᵀx = b, 2: Aᴴx = b)."""
+    """As `jax.scipy.linalg.lu_solve` (``trans`` 0: A x = b, 1: Aᵀx = b, 2: Aᴴx = b);
+    ``b`` a vector (m,) or a matrix of right-hand sides (m, k)."""
     lu, piv = lu_and_piv
-    return _lu_solve_cpu[int(trans)](lu, piv, b, where=where)
+    b = jnp.asarray(b)
+    if b.ndim not in (1, 2):
+        raise ValueError(f"lu_solve: b must be (m,) or (m, k) per member, got shape {b.shape}")
+    return _lu_solve_cpu[(int(trans), b.ndim)](lu, piv, b, where=where)
 
 
 def solve_small(A: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n"]:

@@ -58,6 +58,12 @@ def test_sequential_lapack_equals_batched_and_masks():
     y = jax.vmap(lambda l, p, b: la.lu_solve((l, p), b, trans=2))(lu[0], lu[1], B5)
     np.testing.assert_allclose(y, np.linalg.solve(np.swapaxes(np.asarray(A5), 1, 2).conj(),
                                                   np.asarray(B5)[..., None])[..., 0], rtol=1e-10)
+    # several right-hand sides per member (m, k)
+    Bm = jnp.stack([B5, 2.0 * B5 + 1.0, -B5], axis=-1)
+    ym = jax.vmap(lambda l, p, b: la.lu_solve((l, p), b))(lu[0], lu[1], Bm)
+    np.testing.assert_allclose(ym, np.linalg.solve(np.asarray(A5), np.asarray(Bm)), rtol=1e-10)
+    with pytest.raises(ValueError, match="lu_solve"):
+        la.lu_solve((lu[0][0], lu[1][0]), jnp.ones((5, 2, 2)))
     Ainv = jax.vmap(la.inv)(A5)
     np.testing.assert_allclose(Ainv, np.linalg.inv(np.asarray(A5)), rtol=1e-10, atol=1e-12)
     mask = jnp.array([True, False, True, False, True, True])

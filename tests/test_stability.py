@@ -304,3 +304,85 @@ def test_critical_speed_vmap_designs_equals_loop():
         r = f(lam[i], kpsi[i])
         assert int(r.status) == int(rb.status[i])
         np.testing.assert_allclose(float(r.speed), float(rb.speed[i]), rtol=1e-10)
+
+
+def _verification_code(A, threshold=0.0):
+    """critical_speed's verification choice, evaluated independently (NumPy, float64):
+    0 none, 1 the cluster of eigenvalues near the least-damped one, 2 the full spectrum."""
+    ev = np.linalg.eigvals(np.asarray(A))
+    z = np.where(ev.imag > 1e-8 * np.abs(ev), -ev.real / np.abs(ev) - threshold, 10.0)
+    j = int(np.argmin(z))
+    others = np.arange(ev.size) != j
+    close = others & (ev.imag > 0) & (np.abs(ev - ev[j]) < 0.2 * abs(ev[j]))
+    if np.any(others & ~close & (z < st.MIXED_SWEEP_RECHECK)) or close.sum() > 2:
+        return 2
+    return int(close.sum() > 0)
+
+
+def test_mixed_precision_sweep_and_verification_shortcut_match_references():
+    """The float32 sweep (float64 recheck near the threshold) gives the float64-sweep
+    result; the Newton result taken without a full spectrum (no other mode near the
+    threshold or near λ(v_R): the restrained bogie) and with one (the mini car's
+    near-degenerate front/rear bogie modes: block inverse iteration on that cluster) equal
+    the analytic speed / fine bisection."""
+    rng = np.random.default_rng(3)
+    n = 12
+    # restrained bogie: one hunting mode -> the shortcut; analytic reference (REFERENCES §5.3)
+    bog = jr.vehicles.restrained_bogie()
+    cb, kb = jnp.asarray(rng.uniform(0.05, 0.4, n)), jnp.asarray(rng.uniform(5e6, 4e7, n))
+    mk_b = lambda c, k: eqx.tree_at(lambda m: (m.conicity, m.kpsi), bog, (c, k))  # noqa: E731
+    # mini car: fine bisection reference
+    cm, km = jnp.asarray(rng.uniform(0.05, 0.45, n)), jnp.asarray(rng.uniform(1e7, 5e7, n))
+    mk_m = lambda c, k: eqx.tree_at(lambda m: (m.conicity, m.kpsi_p), CAR, (c, k))  # noqa: E731
+    codes = []
+    for mk, c, k, states, bracket in ((mk_b, cb, kb, None, (5.0, 400.0)), (mk_m, cm, km, LAT, BRACKET)):
+        run = lambda mixed: jax.jit(jax.vmap(lambda a, b: st.critical_speed(  # noqa: E731
+            mk(a, b), bracket=bracket, n_sweep=8, states=states, mixed_precision_sweep=mixed)))(c, k)
+        rm, rf = run(True), run(False)
+        np.testing.assert_array_equal(np.asarray(rm.status), np.asarray(rf.status))
+        np.testing.assert_array_equal(np.asarray(rm.bracket), np.asarray(rf.bracket))
+        np.testing.assert_allclose(np.asarray(rm.speed), np.asarray(rf.speed), rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(rm.eigenvalue), np.asarray(rf.eigenvalue), rtol=1e-9)
+        assert np.isin(np.asarray(rm.status), [0, 1]).sum() >= n - 2
+        for i in np.nonzero(np.isin(np.asarray(rm.status), [0, 1]))[0]:
+            model = mk(c[i], k[i])
+            vl, vr = (float(b) for b in rm.bracket[i])
+            ref = (float(model.analytic_critical_speed()) if mk is mk_b
+                   else _bisect_margin(model, vl, vr, states=states))
+            assert abs(float(rm.speed[i]) - ref) / ref < 1e-6
+            codes.append(_verification_code(st.linearize(model, vr, states=states)))
+    assert {0, 1} <= set(codes), codes
+
+
+def test_column_colouring_and_jacobian_sparsity():
+    # a tridiagonal pattern needs exactly 3 colours; columns of a colour share no row
+    P = np.eye(10, dtype=bool) | np.eye(10, k=1, dtype=bool) | np.eye(10, k=-1, dtype=bool)
+    col = st.column_colouring(P)
+    assert col.max() + 1 == 3
+    for c in range(3):
+        assert P[:, col == c].sum(axis=1).max() == 1
+    sp = st.jacobian_sparsity(CAR, states=LAT)
+    # a superset of the non-zeros at another speed and another design
+    other = eqx.tree_at(lambda m: (m.conicity, m.kpsi_p), CAR, (jnp.asarray(0.33), jnp.asarray(3.3e7)))
+    A = np.asarray(st.linearize(other, 137.0, states=LAT))
+    assert np.all(sp.pattern >= (A != 0))
+    assert sp.n_colours < len(LAT) and hash(sp) == hash(st.jacobian_sparsity(CAR, states=LAT))
+    # compressed fit and critical speed equal the dense ones
+    Cd = st.speed_expansion(CAR, BRACKET, states=LAT).coefficients
+    Cs = st.speed_expansion(CAR, BRACKET, states=LAT, sparsity=sp).coefficients
+    np.testing.assert_allclose(np.asarray(Cs), np.asarray(Cd), rtol=0, atol=1e-13 * float(jnp.abs(Cd).max()))
+    rd = st.critical_speed(CAR, bracket=BRACKET, n_sweep=8, states=LAT)
+    rs = st.critical_speed(CAR, bracket=BRACKET, n_sweep=8, states=LAT, sparsity=sp)
+    assert int(rs.status) == int(rd.status) == st.CS_NEWTON
+    np.testing.assert_allclose(float(rs.speed), float(rd.speed), rtol=1e-12)
+    # a pattern that misses a coupling is caught by the exact-rhs residual: status 4, never silently
+    P = sp.pattern.copy()
+    r_, c_ = np.unravel_index(np.argmax(np.abs(A) * P), P.shape)
+    P[r_, c_] = False
+    bad = st.Sparsity.from_pattern(P, sp.states)
+    rb = st.critical_speed(CAR, bracket=BRACKET, n_sweep=8, states=LAT, sparsity=bad)
+    assert int(rb.status) == st.CS_NOT_CONVERGED and float(rb.residual) > 1e-7, (rb.message, rb.residual)
+    with pytest.raises(ValueError, match="concrete"):
+        jax.jit(lambda m: st.jacobian_sparsity(m, states=LAT).nnz)(CAR)
+    with pytest.raises(TypeError, match="Sparsity"):
+        st.critical_speed(CAR, states=LAT, sparsity=P)

@@ -10,10 +10,12 @@ Sign convention: damping ratio ζ = −Re λ/|λ| (positive = damped).
 """
 
 from jaxrail.stability.critical_speed import (CS_FALLBACK, CS_NEWTON, CS_NO_CROSSING, CS_NONFINITE,
-                                              CS_NOT_CONVERGED, CS_UNSTABLE_AT_LOWER, LINEARIZATIONS, STATUS,
+                                              CS_NOT_CONVERGED, CS_UNSTABLE_AT_LOWER, LINEARIZATIONS, MIXED_SWEEP_RECHECK,
+                                              STATUS,
                                               CriticalSpeed, SpeedExpansion, critical_speed, hopf_margin,
                                               speed_expansion)
 from jaxrail.stability.critical_speed_batch import critical_speed_batch
+from jaxrail.stability.sparsity import Sparsity, column_colouring, jacobian_sparsity
 from jaxrail.stability.equilibrium import Equilibrium, equilibrium
 from jaxrail.stability.linearize import LATERAL_DOFS, equivalent_clearance_stiffness, lateral_indices, linearize
 from jaxrail.stability.modes import (HUNTING_KINDS, KINDS, Modes, classify, damping_ratio, eig, frequency,
@@ -26,4 +28,5 @@ __all__ = ["equilibrium", "Equilibrium", "linearize", "lateral_indices", "equiva
            "min_damping_ratio", "KINDS", "HUNTING_KINDS", "root_locus", "RootLocus", "track_modes", "thmm",
            "velocity_jump", "with_conicity", "critical_speed", "critical_speed_batch", "CriticalSpeed", "hopf_margin", "STATUS",
            "CS_NEWTON", "CS_FALLBACK", "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED",
-           "CS_NONFINITE", "speed_expansion", "SpeedExpansion", "LINEARIZATIONS"]
+           "CS_NONFINITE", "speed_expansion", "SpeedExpansion", "LINEARIZATIONS", "MIXED_SWEEP_RECHECK",
+           "Sparsity", "jacobian_sparsity", "column_colouring"]

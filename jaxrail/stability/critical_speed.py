@@ -4,19 +4,29 @@ differentiable (implicit-function theorem).
 
 Algorithm (per design, jit/vmap-safe, no Python control flow on traced values):
 
-1. Coarse sweep: eigenvalues of A(v) at ``n_sweep`` speeds spanning the bracket; the
-   margin m(v) = min over oscillatory modes of (ζ − threshold).  The first grid interval
-   [v_L, v_R] with m(v_L) ≥ 0 > m(v_R) brackets the crossing.  m(v_lo) < 0 and "no
-   crossing" are statuses, not NaN.
-2. Newton on the bordered system, unknowns (φ ∈ ℂᵐ, ω, v)::
+1. Coarse sweep: eigenvalues of A(v) at ``n_sweep`` speeds spanning the bracket
+   (float32 LAPACK by default, with a float64 recheck of the points whose margin is
+   within `MIXED_SWEEP_RECHECK` of the threshold); the margin m(v) = min over oscillatory
+   modes of (ζ − threshold).  The first grid interval [v_L, v_R] with m(v_L) ≥ 0 > m(v_R)
+   brackets the crossing.  m(v_lo) < 0 and "no crossing" are statuses, not NaN.
+2. Newton on the complex bordered system, unknowns (φ, λ) ∈ ℂᵐ⁺¹ and v ∈ ℝ::
 
-       (A(v) − ω(i − κ) I) φ = 0,     cᴴ φ = 1,        κ = ζ_t/√(1 − ζ_t²)
+       (A(v) − λI) φ = 0,     cᴴ φ = 1,     Re λ + κ Im λ = 0,     κ = ζ_t/√(1 − ζ_t²)
 
-   (the eigenvalue λ = ω(−κ + i) has damping ratio ζ_t), started from the least-damped
-   eigenpair at v_R (inverse iteration), with dA/dv from forward-mode autodiff.
+   (λ on the ray of damping ratio ζ_t).  Each step factors B = [[A − λI, −φ], [cᴴ, 0]]
+   (regular at a simple eigenvalue) once: (dφ, dλ) = z₀ + z₁ dv with z₀ = −B⁻¹r,
+   z₁ = −B⁻¹[A'φ; 0], and the real equation fixes dv.  Started from the least-damped
+   eigenpair at v_R (inverse iteration) moved to the threshold along its first-order
+   speed derivative dλ/dv = wᴴA'φ/wᴴφ; dA/dv from the speed expansion (or autodiff).
 3. Accept when the step has converged, v ∈ [v_L, v_R] and the tracked mode is the
-   least damped at v (m(v) ≈ 0); otherwise a guarded Illinois regula falsi on m(v) in
-   [v_L, v_R] (only the designs that need it iterate).
+   least damped at v (m(v) ≈ 0).  That check uses what the sweep allows: under its own
+   assumption (no crossing-and-recovery inside one interval) only modes near the
+   threshold or near λ(v_R) at v_R can cross first or be jumped to, so it is skipped when
+   there are none, done on the cluster of eigenvalues near λ (block inverse iteration and
+   Rayleigh–Ritz; e.g. front/rear bogie hunting) when those are the only ones, and on the
+   full spectrum otherwise.  A less-damped mode found there restarts Newton once from
+   it; failing that, a guarded Illinois regula falsi on m(v) in [v_L, v_R] (only the
+   designs that need it iterate).
 4. Gradient: with right/left eigenvectors φ, w at the crossing and
    h(v, θ) = Re λ + ζ_t |λ|, dv/dθ = −(∂h/∂θ)/(∂h/∂v), where ∂λ = wᴴ ∂A φ / wᴴφ.
    This is attached as an implicit (custom) derivative: the solver runs on
@@ -36,10 +46,11 @@ from jaxtyping import Array, Complex, Float, Int
 from jaxrail import _linalg as la
 from jaxrail.stability._common import check_model, coordinate_inertia, state_indices
 from jaxrail.stability.linearize import linearize
+from jaxrail.stability.sparsity import Sparsity, column_colouring
 from jaxrail.stability.modes import (KINDS, _energy, _meta, _OSC_TOL, classify, damping_ratio, eig,
                                      kind_codes)
 
-__all__ = ["CriticalSpeed", "critical_speed", "hopf_margin", "SpeedExpansion", "speed_expansion", "LINEARIZATIONS", "STATUS", "CS_NEWTON", "CS_FALLBACK",
+__all__ = ["CriticalSpeed", "critical_speed", "hopf_margin", "SpeedExpansion", "speed_expansion", "LINEARIZATIONS", "MIXED_SWEEP_RECHECK", "STATUS", "CS_NEWTON", "CS_FALLBACK",
            "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED", "CS_NONFINITE"]
 
 CS_NEWTON, CS_FALLBACK, CS_NO_CROSSING, CS_UNSTABLE_AT_LOWER, CS_NOT_CONVERGED, CS_NONFINITE = range(6)
@@ -105,22 +116,40 @@ def _stop(tree):
     return jax.tree_util.tree_map(lambda x: jax.lax.stop_gradient(x) if eqx.is_array(x) else x, tree)
 
 
+def _mode_margins(lam, *, threshold, kinds_ok=None, min_frequency=0.0):
+    """ζ − threshold per eigenvalue; 10 for modes that do not qualify (non-oscillatory,
+    below ``min_frequency``, or excluded by ``kinds_ok``)."""
+    osc = (jnp.imag(lam) > _OSC_TOL * jnp.abs(lam)) & (jnp.abs(jnp.imag(lam)) >= 2 * jnp.pi * min_frequency)
+    if kinds_ok is not None:
+        osc = osc & kinds_ok
+    return jnp.where(osc, damping_ratio(lam) - threshold, _NO_MODE)
+
+
 def hopf_margin(lam, *, threshold, kinds_ok=None, min_frequency=0.0):
     """(m, λ*): m = min over qualifying oscillatory modes of ζ − threshold, λ* its eigenvalue.
 
     ``kinds_ok`` (bool per eigenvalue) restricts the modes; m = 10 when none qualifies."""
-    osc = (jnp.imag(lam) > _OSC_TOL * jnp.abs(lam)) & (jnp.abs(jnp.imag(lam)) >= 2 * jnp.pi * min_frequency)
-    if kinds_ok is not None:
-        osc = osc & kinds_ok
-    z = jnp.where(osc, damping_ratio(lam) - threshold, _NO_MODE)
+    z = _mode_margins(lam, threshold=threshold, kinds_ok=kinds_ok, min_frequency=min_frequency)
     j = jnp.argmin(z)
     return z[j], lam[j]
+
+
+#: Mixed-precision sweep: sweep points whose float32 margin lies within this distance of
+#: the threshold (in damping ratio) are recomputed in float64.
+MIXED_SWEEP_RECHECK = 1e-3
+#: Eigenvalues closer than this (relative to |λ|) to the least-damped one at v_R make
+#: the Newton result be verified by a full eigen-decomposition (possible mode jump).
+_NEIGHBOUR_GAP = 0.2
+#: Largest cluster (the least-damped eigenvalue and its neighbours) verified by block
+#: inverse iteration instead of a full eigen-decomposition.
+_CLUSTER = 3
 
 
 def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sweep: int = 12,
                    states=None, x_eq=None, kinds=None, min_frequency: float = 0.0, newton_steps: int = 16,
                    fallback_steps: int = 60, tol: float | None = None, linearization: str = "fit-velocity",
-                   corrections: int = 0) -> CriticalSpeed:
+                   corrections: int = 0, mixed_precision_sweep: bool = True,
+                   sparsity: Sparsity | None = None) -> CriticalSpeed:
     """Lowest speed in ``bracket`` where the least-damped mode reaches ζ = ``threshold``.
 
     Args:
@@ -151,6 +180,16 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
         corrections: simplified-Newton steps on the exact rhs after the fitted solve
             (exact residual, fitted Jacobian); 0 (default) when the form is exact, 1–2
             for a model close to it.
+        mixed_precision_sweep: float64 only — compute the sweep's eigenvalues in float32
+            (LAPACK ``sgeev``, ~30 % cheaper than ``dgeev`` at m = 40) and recompute in
+            float64 the sweep points whose float32 margin lies within
+            `MIXED_SWEEP_RECHECK` of the threshold.  The sweep only brackets the
+            crossing; the Newton solve, its verification and the returned speed are
+            float64 either way.  ``False``: a float64 sweep.
+        sparsity: a `Sparsity` from `jacobian_sparsity` (computed once from a concrete
+            model, outside jit/vmap): the fit's Jacobian columns are compressed by a
+            colouring.  A pattern that misses a coupling of this model shows as status 4
+            (the exact-rhs residual), never as a wrong speed.
 
     Returns:
         `CriticalSpeed` (jit/vmap-safe; a per-design status, never NaN).
@@ -178,7 +217,9 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
                            v_hi=v_hi, n_sweep=int(n_sweep), idx=idx, kinds=kinds,
                            min_frequency=float(min_frequency), newton_steps=int(newton_steps),
                            fallback_steps=int(fallback_steps), tol=float(tol), linearization=linearization,
-                           corrections=int(corrections), res_tol=1e-7 if f64 else 1e-3)
+                           corrections=int(corrections), res_tol=1e-7 if f64 else 1e-3,
+                           mixed=bool(mixed_precision_sweep) and f64,
+                           sparsity=None if linearization == "exact" else _check_sparsity(sparsity, idx))
 
 
 LINEARIZATIONS = ("fit-velocity", "fit", "exact")
@@ -190,13 +231,23 @@ def _x_eq(model, args, x_eq_array, x_eq_static):
     return _resolve_x_eq(model, args, x_eq_array if x_eq_array is not None else x_eq_static)
 
 
-def _columns(model, v, x_eq_array, x_eq_static, rows, cols):
-    """Exact ∂rhs[rows]/∂x[cols] at speed v (the other states held at x_eq)."""
+def _columns(model, v, x_eq_array, x_eq_static, rows, cols, pattern=None):
+    """Exact ∂rhs[rows]/∂x[cols] at speed v (the other states held at x_eq).
+
+    ``pattern``: the static boolean sparsity of that block (`Sparsity.block`); the
+    columns are then compressed by a colouring (one tangent per colour)."""
     args = model.inputs(v)
     x0 = _x_eq(model, args, x_eq_array, x_eq_static)
     t0 = jnp.zeros((), x0.dtype)
     jr, jc = jnp.asarray(rows), jnp.asarray(cols)
-    return jax.jacfwd(lambda xs: model.rhs(t0, x0.at[jc].set(xs), args)[jr])(x0[jc])
+    f = lambda xs: model.rhs(t0, x0.at[jc].set(xs), args)[jr]  # noqa: E731
+    if pattern is None:
+        return jax.jacfwd(f)(x0[jc])
+    pattern = np.asarray(pattern, dtype=bool)
+    colours = column_colouring(pattern)
+    seeds = jnp.asarray(np.eye(int(colours.max()) + 1)[colours].T, x0.dtype)   # (colours, cols)
+    out = jax.vmap(lambda t: jax.jvp(f, (x0[jc],), (t,))[1])(seeds)          # (colours, rows)
+    return jnp.where(jnp.asarray(pattern), out[jnp.asarray(colours)].T, jnp.zeros((), x0.dtype))
 
 
 def _jvp_states(model, v, x_eq_array, x_eq_static, rows, phi):
@@ -211,7 +262,7 @@ def _jvp_states(model, v, x_eq_array, x_eq_static, rows, phi):
     return out[0] + 1j * out[1]
 
 
-def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, dtype):
+def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, dtype, sparsity=None):
     """Coefficients C (3, m, m) with A(v) = C₀ + C₁/v + C₂ v (see `critical_speed`)."""
     vf = np.array([v_lo, np.sqrt(v_lo * v_hi), v_hi])
     Binv = np.linalg.inv(np.stack([np.ones(3), 1.0 / vf, vf], axis=1))   # rows: speeds
@@ -222,15 +273,30 @@ def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, d
         kinds = model.layout.kinds
         cols = np.asarray([j for j, i in enumerate(idx) if kinds[i] == "velocity"], dtype=int)
     rest = np.setdiff1d(np.arange(m), cols)
+    block = (lambda c: None) if sparsity is None else (lambda c: sparsity.block(idx, idx[c]))  # noqa: E731
     C = jnp.zeros((3, m, m), dtype)
     if cols.size:
-        Av = jax.vmap(lambda v: _columns(model, v, x_eq_array, x_eq_static, idx, idx[cols]))(jnp.asarray(vf, dtype))
+        Av = jax.vmap(lambda v: _columns(model, v, x_eq_array, x_eq_static, idx, idx[cols], block(cols)))(
+            jnp.asarray(vf, dtype))
         Cv = jnp.einsum("kj,jrc->krc", jnp.asarray(Binv, dtype), Av)
         C = C.at[:, :, cols].set(Cv)
     if rest.size:
-        Ar = _columns(model, jnp.asarray(vf[1], dtype), x_eq_array, x_eq_static, idx, idx[rest])
+        Ar = _columns(model, jnp.asarray(vf[1], dtype), x_eq_array, x_eq_static, idx, idx[rest], block(rest))
         C = C.at[0, :, rest].set(Ar.T)
     return C
+
+
+def _check_sparsity(sparsity, idx):
+    if sparsity is None:
+        return None
+    if not isinstance(sparsity, Sparsity):
+        raise TypeError(f"sparsity must be a jaxrail.stability.Sparsity (from jacobian_sparsity), got "
+                        f"{type(sparsity).__name__}")
+    missing = set(int(i) for i in idx) - set(sparsity.states)
+    if missing:
+        raise ValueError(f"sparsity: states {sorted(missing)} are not among the pattern's states; compute it "
+                         f"with the same states=")
+    return sparsity
 
 
 class SpeedExpansion(eqx.Module):
@@ -256,7 +322,7 @@ class SpeedExpansion(eqx.Module):
 
 
 def speed_expansion(model, bracket=(10.0, 200.0), *, states=None, x_eq=None,
-                    columns: str = "velocity") -> SpeedExpansion:
+                    columns: str = "velocity", sparsity: Sparsity | None = None) -> SpeedExpansion:
     """Fit A(v) = C₀ + C₁/v + C₂·v from exact Jacobians at v_lo, √(v_lo v_hi) and v_hi.
 
     jaxrail models on ideal straight track have exactly this form: creepages are ẋ/V and
@@ -271,6 +337,9 @@ def speed_expansion(model, bracket=(10.0, 200.0), *, states=None, x_eq=None,
         model: any jaxrail model; ``states`` and ``x_eq`` as `linearize`.
         bracket: (v_lo, v_hi) [m/s], 0 < v_lo < v_hi (the fit speeds).
         columns: ``"velocity"`` or ``"all"``.
+        sparsity: a `Sparsity` from `jacobian_sparsity` (computed once, outside
+            jit/vmap): the Jacobian columns are compressed by a colouring (the lateral
+            high-speed car: 17 velocity columns in 6 tangents, 23 others in 8).
 
     Returns:
         `SpeedExpansion` (jit/vmap/grad-safe).
@@ -285,7 +354,8 @@ def speed_expansion(model, bracket=(10.0, 200.0), *, states=None, x_eq=None,
     x_eq_static = x_eq if (x_eq is None or isinstance(x_eq, str)) else None
     x_eq_array = None if (x_eq is None or isinstance(x_eq, str)) else jnp.asarray(x_eq)
     C = _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi,
-                   "fit-velocity" if columns == "velocity" else "fit", jnp.result_type(float))
+                   "fit-velocity" if columns == "velocity" else "fit", jnp.result_type(float),
+                   _check_sparsity(sparsity, idx))
     return SpeedExpansion(C)
 
 
@@ -329,7 +399,7 @@ def _ift_speed_jvp(primals, tangents, *, x_eq_array, x_eq_static, idx, zt):
 
 @eqx.filter_jit
 def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_sweep, idx, kinds, min_frequency,
-                    newton_steps, fallback_steps, tol, linearization, corrections, res_tol):
+                    newton_steps, fallback_steps, tol, linearization, corrections, res_tol, mixed, sparsity):
     idx = np.asarray(idx, dtype=int)
     dtype = jnp.result_type(float)
     cdtype = jnp.result_type(dtype, jnp.complex64)
@@ -349,7 +419,7 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         def A_dA(v):
             return jax.jvp(A_of, (v,), (jnp.ones_like(v),))
     else:
-        C = _speed_fit(msg, xa, x_eq_static, idx, v_lo, v_hi, linearization, dtype)
+        C = _speed_fit(msg, xa, x_eq_static, idx, v_lo, v_hi, linearization, dtype, sparsity)
 
         def A_of(v):
             return C[0] + C[1] / v + C[2] * v
@@ -360,29 +430,94 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     def exact_Aphi(v, phi):
         return _jvp_states(msg, v, xa, x_eq_static, idx, phi)
 
-    def margin(A, where=None):
-        # ``where``: members that need it (the others skip the LAPACK call; see _linalg)
+    def spectrum(A, where=None):
+        """(eigenvalues, qualifying mask by mode kind or None)."""
         if codes is None:
-            lam = la.eigvals(A, where=where)
-            return hopf_margin(lam, threshold=zt, min_frequency=min_frequency)
+            return la.eigvals(A, where=where).astype(cdtype), None
         lam, V = la.eig(A, where=where)
+        lam, V = lam.astype(cdtype), V.astype(cdtype)
         V = V / jnp.linalg.norm(V, axis=0, keepdims=True)
         e, amp = _energy(lam, V, meta, inertia)
-        ok = jnp.isin(classify(lam, e, amp, meta), codes)
+        return lam, jnp.isin(classify(lam, e, amp, meta), codes)
+
+    def margin(A, where=None):
+        # ``where``: members that need it (the others skip the LAPACK call; see _linalg)
+        lam, ok = spectrum(A, where=where)
         return hopf_margin(lam, threshold=zt, kinds_ok=ok, min_frequency=min_frequency)
+
+    def sweep_point(A, low=False, where=None):
+        """(m, λ*, check): the margin, its eigenvalue and how a Newton result started
+        from λ* must be verified — 0: not at all (no other mode within
+        MIXED_SWEEP_RECHECK of the threshold, none within _NEIGHBOUR_GAP·|λ*| of λ*);
+        1: on the cluster of eigenvalues near λ* (at most _CLUSTER − 1 neighbours, no
+        other mode near the threshold; e.g. the front and rear bogie hunting modes);
+        2: on the full spectrum."""
+        lam, ok = spectrum(A.astype(jnp.float32) if low else A, where=where)
+        z = _mode_margins(lam, threshold=zt, kinds_ok=ok, min_frequency=min_frequency)
+        j = jnp.argmin(z)
+        others = jnp.arange(z.shape[0]) != j
+        close = others & (jnp.imag(lam) > 0) & (jnp.abs(lam - lam[j]) < _NEIGHBOUR_GAP * jnp.abs(lam[j]))
+        far_low = others & ~close & (z < MIXED_SWEEP_RECHECK)
+        n_close = jnp.sum(close)
+        full = jnp.any(far_low) | (n_close > _CLUSTER - 1) | (codes is not None)
+        return z[j], lam[j], jnp.where(full, 2, jnp.where(n_close > 0, 1, 0)).astype(jnp.int32)
+
+    def sweep_margin(A, where=None):
+        if not mixed:
+            return sweep_point(A, where=where)
+        m32, l32, c32 = sweep_point(A, low=True, where=where)
+        redo = jnp.abs(m32) < MIXED_SWEEP_RECHECK
+        m64, l64, c64 = sweep_point(A, where=redo if where is None else redo & where)
+        return jnp.where(redo, m64, m32), jnp.where(redo, l64, l32), jnp.where(redo, c64, c32)
+
+    def cluster_margin(A, lam_c, phi_c, where=None):
+        """(m, λ) over the _CLUSTER eigenvalues of A nearest ``lam_c``: block inverse
+        iteration from [φ_c, two fixed vectors] (3 steps, Gram–Schmidt) and Rayleigh–Ritz."""
+        shift = lam_c + 1e-7 * (1 + jnp.abs(lam_c)) * (1 + 1j)
+        lu = la.lu_factor(A.astype(cdtype) - shift * eye, where=where)
+        ramp = jnp.arange(m_dim, dtype=dtype)
+        Q = jnp.stack([phi_c.astype(cdtype), jnp.ones(m_dim, cdtype),
+                       jnp.cos(2.0 * ramp).astype(cdtype) + 1j * jnp.sin(3.0 * ramp)][:_CLUSTER], 1)
+
+        def orthonormal(Z):
+            cols = []
+            for i in range(Z.shape[1]):
+                q = Z[:, i]
+                for _ in range(2):          # twice is enough (Giraud et al. 2005)
+                    for c in cols:
+                        q = q - jnp.vdot(c, q) * c
+                n = jnp.linalg.norm(q)
+                cols.append(q / jnp.where(n > 0, n, 1.0))
+            return jnp.stack(cols, 1)
+
+        Q = orthonormal(Q)
+        for _ in range(3):
+            Q = orthonormal(la.lu_solve(lu, Q, where=where))
+        H = jnp.conj(Q).T @ (A.astype(cdtype) @ Q)
+        mu = la.eigvals(H, where=where)
+        z = _mode_margins(mu, threshold=zt, min_frequency=min_frequency)
+        z = jnp.where(jnp.isfinite(z), z, _NO_MODE)
+        j = jnp.argmin(z)
+        return z[j], mu[j]
 
     # ---- 1. sweep
     vs = jnp.linspace(v_lo, v_hi, int(n_sweep), dtype=dtype)
     As = jax.vmap(A_of)(vs)
     finite = jnp.all(jnp.isfinite(As))
     As = jnp.where(finite, As, 0.0)
-    ms, lams = jax.vmap(margin)(As)
+    ms, lams, crowded = jax.vmap(sweep_margin)(As)
     unstable = ms < 0
     first = jnp.argmax(unstable)
     any_unstable = jnp.any(unstable)
     k = jnp.maximum(first, 1)
     vL, vR = vs[k - 1], vs[k]
     mL, mR, lamR = ms[k - 1], ms[k], lams[k]
+    # Under the sweep's own assumption (no mode crosses and recovers inside one interval)
+    # the only mode crossing in [v_L, v_R] is the least-damped one at v_R, and Newton
+    # started on it converges to its crossing; its result is verified only against the
+    # modes that could cross first or be jumped to: none, the cluster near λ(v_R), or
+    # (another mode near the threshold elsewhere) the full spectrum.
+    check = crowded[k]
     m_dim = As.shape[-1]
     eye = jnp.eye(m_dim, dtype=cdtype)
 
@@ -402,51 +537,64 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         ok = jnp.all(jnp.isfinite(phi)) & jnp.all(jnp.isfinite(w))
         return jnp.where(ok, phi, b), jnp.where(ok, w, b)
 
-    phi0, _ = inverse_vectors(As[k], lamR)
+    # start: the least-damped eigenpair at v_R (inverse iteration) moved along its
+    # first-order speed derivative dλ/dv = wᴴA'φ/wᴴφ to the threshold ray
+    A_R, dA_R = A_dA(vR)
+    phi0, w0 = inverse_vectors(A_R, lamR)
+    wphi0 = jnp.vdot(w0, phi0)
+    dlam0 = jnp.vdot(w0, dA_R.astype(cdtype) @ phi0) / jnp.where(jnp.abs(wphi0) > 0, wphi0, 1.0)
+    g_R, g_v = jnp.real(lamR) + kappa * jnp.imag(lamR), jnp.real(dlam0) + kappa * jnp.imag(dlam0)
+    dv0 = -g_R / jnp.where(g_v != 0, g_v, 1.0)
+    pred = jnp.isfinite(dv0) & (g_v != 0) & (vR + dv0 >= vL) & (vR + dv0 <= vR)
+    v0 = jnp.where(pred, vR + dv0, vR)
+    lam0 = jnp.where(pred, lamR + dlam0 * dv0, lamR)
 
-    def bordered(A, dA, phi, om, c, Aphi=None):
-        """Residual F and Jacobian J of the bordered Hopf system (real form)."""
-        M = A.astype(cdtype) - om * rot * eye
-        r1 = (M @ phi) if Aphi is None else (Aphi - om * rot * phi)
-        r2 = jnp.vdot(c, phi) - 1.0
-        col_om = -rot * phi
-        col_v = dA.astype(cdtype) @ phi
-        Mr, Mi = jnp.real(M), jnp.imag(M)
-        top = jnp.concatenate([jnp.concatenate([Mr, -Mi], 1), jnp.concatenate([Mi, Mr], 1)], 0)
-        cr, ci = jnp.real(c), jnp.imag(c)
-        row_re = jnp.concatenate([cr, ci, jnp.zeros(2, dtype)])
-        row_im = jnp.concatenate([-ci, cr, jnp.zeros(2, dtype)])
-        cols = jnp.stack([jnp.concatenate([jnp.real(col_om), jnp.imag(col_om)]),
-                          jnp.concatenate([jnp.real(col_v), jnp.imag(col_v)])], 1)
-        J = jnp.concatenate([jnp.concatenate([top, cols], 1), row_re[None], row_im[None]], 0)
-        F = jnp.concatenate([jnp.real(r1), jnp.imag(r1), jnp.real(r2)[None], jnp.imag(r2)[None]])
-        return F, J
-
-    def step(J, F, where=None):
-        dz = la.solve(J, -F, where=where)
-        good = jnp.all(jnp.isfinite(dz))
-        dz = jnp.where(good, dz, 0.0)
-        return dz[:m_dim] + 1j * dz[m_dim:2 * m_dim], dz[-2], dz[-1], good
+    def bordered_step(A, dA, phi, lam, c, Aphi=None, where=None, dv_max=None):
+        """Newton step on the complex bordered system: unknowns (φ, λ) ∈ ℂᵐ⁺¹ and v ∈ ℝ,
+        equations (A(v) − λI)φ = 0, cᴴφ = 1 and g(λ) = Re λ + κ Im λ = 0 (λ on the
+        threshold ray).  B = [[A − λI, −φ], [cᴴ, 0]] is regular at a simple eigenvalue;
+        with z₀ = −B⁻¹r and z₁ = −B⁻¹[A'φ; 0] the step is (dφ, dλ) = z₀ + z₁ dv, and the
+        real equation for g fixes dv: one complex (m+1) LU per step.  ``Aphi``: an exact
+        A(v)φ for the residual (simplified Newton); ``dv_max``: clip |dv| first."""
+        M = A.astype(cdtype) - lam * eye
+        B = jnp.concatenate([jnp.concatenate([M, -phi[:, None]], 1),
+                             jnp.concatenate([jnp.conj(c), jnp.zeros(1, cdtype)])[None]], 0)
+        r1 = (M @ phi) if Aphi is None else (Aphi - lam * phi)
+        r = jnp.concatenate([r1, (jnp.vdot(c, phi) - 1.0)[None]])
+        s = jnp.concatenate([dA.astype(cdtype) @ phi, jnp.zeros(1, cdtype)])
+        z = -la.lu_solve(la.lu_factor(B, where=where), jnp.stack([r, s], 1), where=where)
+        z0, z1 = z[:, 0], z[:, 1]
+        g = lambda z: jnp.real(z) + kappa * jnp.imag(z)  # noqa: E731
+        g1 = g(z1[-1])
+        dv = -(g(lam) + g(z0[-1])) / jnp.where(g1 != 0, g1, 1.0)
+        good = jnp.all(jnp.isfinite(z0)) & jnp.all(jnp.isfinite(z1)) & jnp.isfinite(dv) & (g1 != 0)
+        dv = jnp.where(good, dv if dv_max is None else jnp.clip(dv, -dv_max, dv_max), 0.0)
+        dz = jnp.where(good, z0 + z1 * dv, 0.0)
+        return dz[:-1], dz[-1], dv, good
 
     def newton_body(carry):
-        phi, om, v, it, done, ok, c = carry
+        phi, lam, v, it, done, ok, c = carry
         A, dA = A_dA(v)
-        F, J = bordered(A, dA, phi, om, c)
-        dphi, dom, dv, good = step(J, F, where=~done)
-        # damp steps that leave a generous neighbourhood of the bracket
-        dv = jnp.clip(dv, -(vR - vL), (vR - vL))
-        phi_n, om_n, v_n = phi + dphi, om + dom, jnp.clip(v + dv, 0.5 * vL, 2.0 * vR)
-        conv = good & (jnp.abs(dv) <= tol * jnp.abs(v_n)) & (jnp.abs(dom) <= 1e3 * tol * jnp.abs(om_n) + 1e-300)
-        return phi_n, om_n, v_n, it + 1, conv | ~good, good, c
+        # steps in v are limited to the bracket width (a generous neighbourhood)
+        dphi, dlam, dv, good = bordered_step(A, dA, phi, lam, c, where=~done, dv_max=vR - vL)
+        phi_n, lam_n, v_n = phi + dphi, lam + dlam, jnp.clip(v + dv, 0.5 * vL, 2.0 * vR)
+        conv = good & (jnp.abs(dv) <= tol * jnp.abs(v_n)) & (jnp.abs(dlam) <= 1e3 * tol * jnp.abs(lam_n) + 1e-300)
+        return phi_n, lam_n, v_n, it + 1, conv | ~good, good, c
 
     def newton_cond(carry):
         return (carry[3] < newton_steps) & ~carry[4]
 
     def newton(phi_s, lam_s, v_s, skip):
-        init = (phi_s.astype(cdtype), jnp.abs(jnp.imag(lam_s)), v_s, jnp.zeros((), jnp.int32), skip,
-                jnp.array(True), phi_s.astype(cdtype))
-        phi_N, om_N, v_N, it_N, done_N, good_N, _ = jax.lax.while_loop(newton_cond, newton_body, init)
-        m_at, lam_at = margin(A_of(v_N), where=~skip)
+        phi_s = phi_s.astype(cdtype)
+        init = (phi_s, lam_s.astype(cdtype), v_s, jnp.zeros((), jnp.int32), skip, jnp.array(True),
+                phi_s / jnp.vdot(phi_s, phi_s))
+        phi_N, lam_N, v_N, it_N, done_N, good_N, _ = jax.lax.while_loop(newton_cond, newton_body, init)
+        om_N = jnp.imag(lam_N)
+        A_N = A_of(v_N)
+        m_eig, lam_eig = margin(A_N, where=~skip & (check == 2))
+        m_cl, lam_cl = cluster_margin(A_N, lam_N, phi_N, where=~skip & (check == 1))
+        m_at = jnp.where(check == 2, m_eig, jnp.where(check == 1, m_cl, damping_ratio(lam_N) - zt))
+        lam_at = jnp.where(check == 2, lam_eig, jnp.where(check == 1, lam_cl, lam_N))
         slack = 1e-9 * vR
         ok = (done_N & good_N & (v_N >= vL - slack) & (v_N <= vR + slack) & (jnp.abs(m_at) <= 1e-6)
               & (om_N > 0))
@@ -470,7 +618,7 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
                 jnp.where(again, v_n, v_s), jnp.where(upd, om_n, om_N), jnp.where(upd, v_n, v_N),
                 it_N + jnp.where(active, it_n, 0), jnp.where(upd, ok_n, ok), again)
 
-    carry0 = (jnp.zeros((), jnp.int32), phi0.astype(cdtype), lamR, vR, jnp.abs(jnp.imag(lamR)), vR,
+    carry0 = (jnp.zeros((), jnp.int32), phi0.astype(cdtype), lam0, v0, jnp.abs(jnp.imag(lamR)), vR,
               jnp.zeros((), jnp.int32), jnp.array(False), searching)
     _, _, _, _, om_N, v_N, it_N, newton_ok, _ = jax.lax.while_loop(pass_cond, pass_body, carry0)
     newton_ok = newton_ok & searching
@@ -511,22 +659,24 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
 
     # ---- 4. corrections on the exact rhs (simplified Newton: exact residual A(v)φ by a
     # Jacobian-vector product, the fitted Jacobian), then the verified residual
-    phi, _ = inverse_vectors(A_of(v_star), lam_s)
-    om, v = jnp.abs(jnp.imag(lam_s)), v_star
-    if linearization != "exact":
-        c = phi
+    if linearization != "exact" and int(corrections) > 0:
+        phi, _ = inverse_vectors(A_of(v_star), lam_s)
+        lam, v, c = lam_s, v_star, phi / jnp.vdot(phi, phi)
         for _ in range(int(corrections)):
             A, dA = A_dA(v)
-            F, J = bordered(A, dA, phi, om, c, Aphi=exact_Aphi(v, phi))
-            dphi, dom, dv, good = step(J, F)
+            dphi, dlam, dv, good = bordered_step(A, dA, phi, lam, c, Aphi=exact_Aphi(v, phi))
             upd = converged & good
             phi = jnp.where(upd, phi + dphi, phi)
-            om = jnp.where(upd, om + dom, om)
+            lam = jnp.where(upd, lam + dlam, lam)
             v = jnp.where(upd, jnp.clip(v + dv, 0.5 * v_lo, 2.0 * v_hi), v)
         v_star = v
-        lam_s = jnp.where(converged, om * rot, lam_s)
+        lam_s = jnp.where(converged, jnp.abs(jnp.imag(lam)) * rot, lam_s)
     A_s, dA_s = A_dA(v_star)
     phi, w = inverse_vectors(A_s, lam_s)
+    # statuses 2-5 report the sweep eigenvalue: refine it (two-sided Rayleigh quotient;
+    # the mixed-precision sweep has float32 accuracy)
+    rq = jnp.vdot(w, A_s.astype(cdtype) @ phi) / jnp.where(jnp.abs(jnp.vdot(w, phi)) > 0, jnp.vdot(w, phi), 1.0)
+    lam_s = jnp.where(converged | ~jnp.isfinite(rq), lam_s, rq)
     res = jnp.linalg.norm(exact_Aphi(v_star, phi) - lam_s * phi) / jnp.maximum(jnp.abs(lam_s), 1.0)
     res = jnp.where(jnp.isfinite(res), res, jnp.inf)
     status = jnp.where(converged & (res > res_tol), CS_NOT_CONVERGED, status).astype(jnp.int32)

@@ -24,6 +24,7 @@ import numpy as np
 from jaxrail.parallel import leading_size, population_map
 from jaxrail.stability._common import check_model, state_indices
 from jaxrail.stability.critical_speed import CriticalSpeed, critical_speed
+from jaxrail.stability.sparsity import jacobian_sparsity
 
 __all__ = ["critical_speed_batch"]
 
@@ -51,7 +52,9 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
         devices: devices to shard over (default ``jax.devices()``).
         progress: one line per chunk on stderr.
         **critical_speed_kwargs: forwarded to `critical_speed` (threshold, bracket, n_sweep,
-            states, ...).
+            states, ...).  ``sparsity`` defaults to ``"auto"``: `jacobian_sparsity` of the
+            base model, its random rescalings and the first and last members (one
+            compiled linearisation, ~1 s); ``None`` disables the compressed fit.
 
     Returns:
         `CriticalSpeed` with a leading population axis (NumPy arrays on the host).
@@ -79,6 +82,15 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
     if "x_eq" in kw and kw["x_eq"] is not None and not isinstance(kw["x_eq"], str):
         raise ValueError("critical_speed_batch: x_eq must be None or a string; batch an array x_eq "
                          "through the model instead")
+    if kw.get("sparsity", "auto") == "auto":
+        kw["sparsity"] = None
+        if kw.get("linearization", "fit-velocity") != "exact":
+            take = lambda i: jax.tree.map(lambda x: x[i] if eqx.is_array(x) else x,  # noqa: E731
+                                          members["model"] if stacked_model else members["values"])
+            ends = [take(0), take(-1)]
+            if not stacked_model:
+                ends = [eqx.tree_at(where, model, e) for e in ends]
+            kw["sparsity"] = jacobian_sparsity(probe, states=kw.get("states"), extra_models=ends)
     shared = {"model": None if stacked_model else model, "where": where, "kw": tuple(sorted(kw.items()))}
     if any(isinstance(v, (np.ndarray, jax.Array)) for _, v in shared["kw"]):
         raise ValueError("critical_speed_batch: keyword arguments must be static (numbers, strings, tuples)")
