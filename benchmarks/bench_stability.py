@@ -2,8 +2,9 @@
 
     python benchmarks/bench_stability.py [--quick] [--designs N] [--speeds K] [--mini] [--devices D]
 
-Every population runs through `jaxrail.parallel.population_map`: chunks of 100 designs
-sharded over D XLA:CPU devices (default: one per core, set through
+Contenders of one ratio are timed in alternation (best of 3 each), so a slow spell of the
+shared virtual machine hits both.  Every population runs through
+`jaxrail.parallel.population_map`: chunks of 100 designs sharded over D XLA:CPU devices (default: one per core, set through
 ``--xla_force_host_platform_device_count`` before jax is imported), so the bare-eigvals
 baseline and jaxrail run on the same devices; the critical speed is also timed on one
 device for the scaling.
@@ -16,10 +17,14 @@ c ∈ [2, 7] MN s/m.
 
 (a) root-locus points (design × speed) per second, with an exact Jacobian at every point
     and with the speed expansion A(v) = C₀ + C₁/v + C₂v (`speed_expansion`, exact for this
-    model), beside bare batched ``jnp.linalg.eigvals`` on matrices of the same size;
-(b) critical speeds per second (`critical_speed`: fitted A(v), 8-point sweep, bordered Hopf
-    Newton, exact-rhs correction) beside plain bisection on full eigenvalues with an exact
-    Jacobian per step (40 steps), and the cost split (expansion / sweep eigenvalues / rest);
+    model, columns compressed by `jacobian_sparsity` of the base design), beside bare
+    batched ``jnp.linalg.eigvals`` on the same matrices (exact Jacobians of the first
+    200 designs at the 50 speeds);
+(b) critical speeds per second (`critical_speed` defaults — fitted A(v), mixed-precision
+    8-point sweep, complex bordered Hopf Newton, verification, exact-rhs residual — with
+    the same ``sparsity=``) beside plain bisection on full eigenvalues with an exact
+    Jacobian per step (40 steps), and the cost split (expansion / float32 sweep
+    eigenvalues / rest);
 (c) cost of the full gradient of the critical speed (every leaf of the model) relative to
     the critical speed alone, and relative to central finite differences.
 ``--mini`` adds the 32-state composite test car of tests/test_stability_models.py;
@@ -140,22 +145,43 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         times[name], compile_s[name] = t, t_first - t
         return t
 
+    def measure_together(*named, reps=repeats):
+        """Best-of-``reps`` times of several (name, fn, args) run in alternation, so that a
+        slow spell of the (shared, virtual) machine hits every contender of a ratio alike."""
+        best = {}
+        for name, fn, args in named:
+            print(f"  {name} ...", flush=True)
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            compile_s[name], best[name] = time.perf_counter() - t0, np.inf
+        for _ in range(reps):
+            for name, fn, args in named:
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn(*args))
+                best[name] = min(best[name], time.perf_counter() - t0)
+        for name, _, _ in named:
+            times[name] = best[name]
+            compile_s[name] -= best[name]
+        return [best[name] for name, _, _ in named]
+
     # (a) root locus
     rl_exact = chunked(lambda *d: la.eigvals(
         jax.vmap(lambda v: st.linearize(build(*d), v, states=idx))(speeds)))
     rl_fit = chunked(lambda *d: la.eigvals(
         st.speed_expansion(build(*d), BRACKET, states=idx, sparsity=sp)(speeds)))
     expansion = chunked(lambda *d: st.speed_expansion(build(*d), BRACKET, states=idx, sparsity=sp).coefficients)
-    A_mid = np.asarray(chunked(lambda *d: st.linearize(build(*d), 60.0, states=idx))(*x))
-    n_bare = min(n_pts, 10000)            # per-point throughput; memory stays < 200 MB
-    rand = jnp.asarray(np.resize(A_mid, (n_bare,) + A_mid.shape[1:]))
+    # the baseline: bare eigvals of the root locus's own matrices (those of the first
+    # designs, ≤ 10 000 matrices: memory < 200 MB), exact Jacobians at the same speeds
+    n_bd = max(1, min(n_designs, 10000 // n_speeds))
+    n_bare = n_bd * n_speeds
+    rand = jnp.asarray(np.asarray(chunked(lambda *d: jax.vmap(lambda v: st.linearize(build(*d), v, states=idx))(
+        speeds))(*(a[:n_bd] for a in x))).reshape(n_bare, m, m))
     bare = chunked(la.eigvals, 1000)
     print(f"{which}: (a) root locus", flush=True)
     nrl = max(1, n_designs // 10)          # the exact-Jacobian locus on a tenth of the designs
     t_rl_exact = measure("rootlocus_exact_jacobian", rl_exact, *(a[:nrl] for a in x), reps=1)
-    t_rl_fit = measure("rootlocus_speed_expansion", rl_fit, *x)
-    t_bare = measure("bare_eigvals", bare, rand)
-    t_exp = measure("speed_expansion", expansion, *x)
+    t_rl_fit, t_bare, t_exp = measure_together(("rootlocus_speed_expansion", rl_fit, x),
+                                               ("bare_eigvals", bare, (rand,)), ("speed_expansion", expansion, x))
     out["rootlocus_points_per_s"] = n_pts / t_rl_fit
     out["rootlocus_exact_jacobian_points_per_s"] = nrl * n_speeds / t_rl_exact
     out["bare_eigvals_per_s"] = n_bare / t_bare
@@ -171,7 +197,14 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
                                  linearization=linearization, sparsity=sp)
 
     cs = chunked(cs_one)
-    t_cs = measure("critical_speed", cs, *x)
+    # cost split: the expansion, the sweep's eigenvalues (float32, as the default
+    # mixed-precision sweep) on precomputed matrices, the rest (Newton, checks) = the difference
+    A_sweep = np.asarray(chunked(lambda *d: st.speed_expansion(build(*d), BRACKET, states=idx, sparsity=sp)(
+        jnp.linspace(*BRACKET, N_SWEEP)))(*x))
+    sweep_only = chunked(lambda A: la.eigvals(A.astype(jnp.float32)))
+    t_cs, t_exp2, t_sweep = measure_together(("critical_speed", cs, x), ("speed_expansion_again", expansion, x),
+                                             ("sweep_eigvals_float32", sweep_only, (jnp.asarray(A_sweep),)))
+    del A_sweep
     r = cs(*x)
     status = np.asarray(r.status)
     out["critical_speeds_per_s"] = n_designs / t_cs
@@ -182,14 +215,9 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         out["critical_speeds_per_s_1_device"] = n_designs / t_cs1
     out["status_counts"] = {st.STATUS[i]: int(c) for i, c in enumerate(np.bincount(status, minlength=6)) if c}
     out["max_residual_converged"] = float(np.max(np.where(np.isin(status, [0, 1]), np.asarray(r.residual), 0)))
-    # cost split: expansion (above), the sweep's eigenvalues, the rest (Newton, checks)
-    sweep_A = chunked(lambda *d: la.eigvals(
-        st.speed_expansion(build(*d), BRACKET, states=idx, sparsity=sp)(
-            jnp.linspace(*BRACKET, N_SWEEP)).astype(jnp.float32)))     # the mixed-precision sweep
-    t_sweep = measure("expansion_plus_sweep_eigvals", sweep_A, *x)
-    out["cost_split_s_per_design"] = {"speed_expansion": t_exp / n_designs,
-                                      "sweep_eigvals": (t_sweep - t_exp) / n_designs,
-                                      "newton_and_checks": (t_cs - t_sweep) / n_designs}
+    out["cost_split_s_per_design"] = {"speed_expansion": t_exp2 / n_designs,
+                                      "sweep_eigvals_float32": t_sweep / n_designs,
+                                      "newton_and_checks": (t_cs - t_exp2 - t_sweep) / n_designs}
     # the same algorithm with an exact Jacobian at every sweep point / Newton step
     nb = min(n_bisect, n_designs)
     ne = min(20, nb)
@@ -235,8 +263,7 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
 
     val = eqx.filter_jit(total)
     grad = eqx.filter_jit(eqx.filter_grad(total))
-    t_v = measure("critical_speed_sum", val, batch)
-    t_g = measure("gradient", grad, batch)
+    t_v, t_g = measure_together(("critical_speed_sum", val, (batch,)), ("gradient", grad, (batch,)))
     leaves = [lf for lf in jax.tree_util.tree_leaves(base) if eqx.is_inexact_array(lf)]
     pleaves = [lf for lf in jax.tree_util.tree_leaves(getattr(base, "params", base)) if eqx.is_inexact_array(lf)]
     n_scalars = int(sum(lf.size for lf in leaves))

@@ -68,13 +68,12 @@ def test_state_matrix_is_rational_in_speed():
     vel = np.asarray([k == "velocity" for k in m.layout.kinds])
     assert np.all(np.abs(C[1:, :, ~vel]) <= 1e-12 * np.abs(A).max())
     assert np.abs(C[1][:, vel]).max() > 0 and np.abs(C[2][:, vel]).max() > 0   # creep 1/V, gyroscopic V
-    # the compressed (coloured) fit equals the dense one; 221 non-zeros, 30 tangents for 74 columns
+    # the compressed (coloured) fit equals the fit of exact Jacobians; 221 non-zeros, 30 tangents, 74 columns
     sp = st.jacobian_sparsity(m)
     assert np.all(sp.pattern >= (np.abs(A).max(0) > 0))
     assert sp.n_colours < 20
-    Cs = st.speed_expansion(m, BRACKET, sparsity=sp).coefficients
-    Cd = st.speed_expansion(m, BRACKET).coefficients
-    np.testing.assert_allclose(np.asarray(Cs), np.asarray(Cd), rtol=0, atol=1e-13 * float(jnp.abs(Cd).max()))
+    Cs = eqx.filter_jit(lambda q: st.speed_expansion(q, BRACKET, sparsity=sp).coefficients)(m)
+    np.testing.assert_allclose(np.asarray(Cs), C, rtol=0, atol=1e-12 * np.abs(A).max())
 
 
 @pytest.mark.parametrize("lam", [0.18, 0.3, 0.41])
