@@ -47,8 +47,8 @@ from jaxrail import _linalg as la
 from jaxrail.stability._common import check_model, coordinate_inertia, state_indices
 from jaxrail.stability.linearize import linearize
 from jaxrail.stability.sparsity import Sparsity, column_colouring
-from jaxrail.stability.modes import (KINDS, _energy, _meta, _OSC_TOL, classify, damping_ratio, eig,
-                                     kind_codes)
+from jaxrail.stability.modes import (KINDS, _energy, _meta, classify, damping_ratio, eig, kind_codes,
+                                     oscillatory)
 
 __all__ = ["CriticalSpeed", "critical_speed", "hopf_margin", "SpeedExpansion", "speed_expansion", "LINEARIZATIONS", "MIXED_SWEEP_RECHECK", "STATUS", "CS_NEWTON", "CS_FALLBACK",
            "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED", "CS_NONFINITE"]
@@ -119,7 +119,7 @@ def _stop(tree):
 def _mode_margins(lam, *, threshold, kinds_ok=None, min_frequency=0.0):
     """ζ − threshold per eigenvalue; 10 for modes that do not qualify (non-oscillatory,
     below ``min_frequency``, or excluded by ``kinds_ok``)."""
-    osc = (jnp.imag(lam) > _OSC_TOL * jnp.abs(lam)) & (jnp.abs(jnp.imag(lam)) >= 2 * jnp.pi * min_frequency)
+    osc = oscillatory(lam) & (jnp.abs(jnp.imag(lam)) >= 2 * jnp.pi * min_frequency)
     if kinds_ok is not None:
         osc = osc & kinds_ok
     return jnp.where(osc, damping_ratio(lam) - threshold, _NO_MODE)
@@ -537,14 +537,23 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         ok = jnp.all(jnp.isfinite(phi)) & jnp.all(jnp.isfinite(w))
         return jnp.where(ok, phi, b), jnp.where(ok, w, b)
 
+    def two_sided(w, M, phi):
+        """wᴴMφ/wᴴφ: with M = A the two-sided Rayleigh quotient, with M = ∂A the eigenvalue
+        derivative ∂λ (w, φ left and right eigenvectors)."""
+        wphi = jnp.vdot(w, phi)
+        return jnp.vdot(w, M.astype(cdtype) @ phi) / jnp.where(jnp.abs(wphi) > 0, wphi, 1.0)
+
+    def ray(z):
+        """Re z + κ Im z: zero for λ on the threshold ray (Im λ > 0)."""
+        return jnp.real(z) + kappa * jnp.imag(z)
+
     # start: the least-damped eigenpair at v_R (inverse iteration) moved along its
     # first-order speed derivative dλ/dv = wᴴA'φ/wᴴφ to the threshold ray
     A_R, dA_R = A_dA(vR)
     phi0, w0 = inverse_vectors(A_R, lamR)
-    wphi0 = jnp.vdot(w0, phi0)
-    dlam0 = jnp.vdot(w0, dA_R.astype(cdtype) @ phi0) / jnp.where(jnp.abs(wphi0) > 0, wphi0, 1.0)
-    g_R, g_v = jnp.real(lamR) + kappa * jnp.imag(lamR), jnp.real(dlam0) + kappa * jnp.imag(dlam0)
-    dv0 = -g_R / jnp.where(g_v != 0, g_v, 1.0)
+    dlam0 = two_sided(w0, dA_R, phi0)
+    g_v = ray(dlam0)
+    dv0 = -ray(lamR) / jnp.where(g_v != 0, g_v, 1.0)
     pred = jnp.isfinite(dv0) & (g_v != 0) & (vR + dv0 >= vL) & (vR + dv0 <= vR)
     v0 = jnp.where(pred, vR + dv0, vR)
     lam0 = jnp.where(pred, lamR + dlam0 * dv0, lamR)
@@ -564,9 +573,8 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
         s = jnp.concatenate([dA.astype(cdtype) @ phi, jnp.zeros(1, cdtype)])
         z = -la.lu_solve(la.lu_factor(B, where=where), jnp.stack([r, s], 1), where=where)
         z0, z1 = z[:, 0], z[:, 1]
-        g = lambda z: jnp.real(z) + kappa * jnp.imag(z)  # noqa: E731
-        g1 = g(z1[-1])
-        dv = -(g(lam) + g(z0[-1])) / jnp.where(g1 != 0, g1, 1.0)
+        g1 = ray(z1[-1])
+        dv = -(ray(lam) + ray(z0[-1])) / jnp.where(g1 != 0, g1, 1.0)
         good = jnp.all(jnp.isfinite(z0)) & jnp.all(jnp.isfinite(z1)) & jnp.isfinite(dv) & (g1 != 0)
         dv = jnp.where(good, dv if dv_max is None else jnp.clip(dv, -dv_max, dv_max), 0.0)
         dz = jnp.where(good, z0 + z1 * dv, 0.0)
@@ -675,7 +683,7 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     phi, w = inverse_vectors(A_s, lam_s)
     # statuses 2-5 report the sweep eigenvalue: refine it (two-sided Rayleigh quotient;
     # the mixed-precision sweep has float32 accuracy)
-    rq = jnp.vdot(w, A_s.astype(cdtype) @ phi) / jnp.where(jnp.abs(jnp.vdot(w, phi)) > 0, jnp.vdot(w, phi), 1.0)
+    rq = two_sided(w, A_s, phi)
     lam_s = jnp.where(converged | ~jnp.isfinite(rq), lam_s, rq)
     res = jnp.linalg.norm(exact_Aphi(v_star, phi) - lam_s * phi) / jnp.maximum(jnp.abs(lam_s), 1.0)
     res = jnp.where(jnp.isfinite(res), res, jnp.inf)
@@ -685,7 +693,7 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     # ---- 5. speed derivative and the implicit derivative w.r.t. the model leaves
     wphi = jnp.vdot(w, phi)
     wphi = jnp.where(jnp.abs(wphi) > 0, wphi, 1.0)
-    dlam_dv = jnp.vdot(w, dA_s.astype(cdtype) @ phi) / wphi
+    dlam_dv = two_sided(w, dA_s, phi)
     absl = jnp.where(jnp.abs(lam_s) > 0, jnp.abs(lam_s), 1.0)
     h_v = jnp.real(dlam_dv) + zt * jnp.real(jnp.conj(lam_s) * dlam_dv) / absl
     use = converged & jnp.isfinite(h_v) & (jnp.abs(h_v) > 0)

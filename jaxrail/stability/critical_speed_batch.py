@@ -87,9 +87,10 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
         if kw.get("linearization", "fit-velocity") != "exact":
             take = lambda i: jax.tree.map(lambda x: x[i] if eqx.is_array(x) else x,  # noqa: E731
                                           members["model"] if stacked_model else members["values"])
-            ends = [take(0), take(-1)]
-            if not stacked_model:
-                ends = [eqx.tree_at(where, model, e) for e in ends]
+            if stacked_model:   # the probe is member 0 already
+                ends = [take(-1)]
+            else:
+                ends = [eqx.tree_at(where, model, take(i)) for i in (0, -1)]
             kw["sparsity"] = jacobian_sparsity(probe, states=kw.get("states"), extra_models=ends)
     shared = {"model": None if stacked_model else model, "where": where, "kw": tuple(sorted(kw.items()))}
     if any(isinstance(v, (np.ndarray, jax.Array)) for _, v in shared["kw"]):

@@ -30,6 +30,9 @@ from jaxrail.stability._common import check_model, state_indices
 
 __all__ = ["Sparsity", "jacobian_sparsity", "column_colouring"]
 
+#: Leaves with at most this many elements count as parameters and are rescaled at random.
+_PERTURBED_SIZE = 16
+
 
 def column_colouring(pattern: np.ndarray) -> np.ndarray:
     """Greedy column colouring of a boolean (rows, cols) pattern: columns of one colour
@@ -118,9 +121,12 @@ def jacobian_sparsity(model, *, states=None, speeds=(20.0, 80.0, 200.0), samples
     """Sparsity pattern of A = ∂rhs/∂x (at the model's trivial equilibrium) over ``states``.
 
     Union of A ≠ 0 at every speed of ``speeds`` [m/s] for the model, for ``samples``
-    copies with each floating-point array leaf multiplied by an independent factor
-    U(1 − scale, 1 + scale), and for every model in ``extra_models`` (e.g. other members
-    of a population).  Call outside jit/vmap (the model must be concrete).
+    copies with every element of each small floating-point leaf (≤ `_PERTURBED_SIZE`
+    elements: the parameters) multiplied by an independent factor U(1 − scale,
+    1 + scale), and for every model in ``extra_models`` (e.g. other members of a
+    population).  Larger leaves (contact tables, profile grids) are data and stay as
+    they are: scaling a grid element-wise would break its monotonicity.  Call outside
+    jit/vmap (the model must be concrete).
 
     Returns:
         `Sparsity` — pass as ``sparsity=`` to `speed_expansion` / `critical_speed`.
@@ -134,7 +140,7 @@ def jacobian_sparsity(model, *, states=None, speeds=(20.0, 80.0, 200.0), samples
     for _ in range(int(samples)):
         leaves, treedef = jax.tree_util.tree_flatten(model)
         leaves = [lf * jnp.asarray(rng.uniform(1 - scale, 1 + scale, np.shape(lf)), jnp.result_type(lf))
-                  if eqx.is_inexact_array(lf) else lf for lf in leaves]
+                  if eqx.is_inexact_array(lf) and lf.size <= _PERTURBED_SIZE else lf for lf in leaves]
         models.append(jax.tree_util.tree_unflatten(treedef, leaves))
     P = np.zeros((idx.size, idx.size), dtype=bool)
     for m in models:
