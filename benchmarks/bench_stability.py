@@ -154,8 +154,10 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
             t0 = time.perf_counter()
             jax.block_until_ready(fn(*args))
             compile_s[name], best[name] = time.perf_counter() - t0, np.inf
-        for _ in range(reps):
-            for name, fn, args in named:
+        # the order rotates every repeat: on this VM a fixed order favoured some positions
+        # by ~10 % (eigvals of the same matrices: 2.08 s in first place, 1.86 s in third)
+        for r in range(max(reps, len(named))):
+            for name, fn, args in named[r % len(named):] + named[:r % len(named)]:
                 t0 = time.perf_counter()
                 jax.block_until_ready(fn(*args))
                 best[name] = min(best[name], time.perf_counter() - t0)

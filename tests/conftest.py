@@ -1,4 +1,5 @@
-"""Test-session settings.
+"""Test-session settings: a session-wide XLA compilation cache, single-threaded Eigen, and
+the release of compiled executables between modules.
 
 Batched LAPACK (eig/eigvals under vmap) on XLA:CPU deadlocked on this 2-core class of
 machine: jaxlib's batched kernels block pool threads on chunks queued to the same pool.
@@ -9,14 +10,30 @@ directly.  The flag must be set before the first computation, which is why it li
 (notebook kernels inherit it).
 """
 
+import atexit
 import gc
 import os
+import shutil
+import tempfile
 
 import pytest
 
 _FLAG = "--xla_cpu_multi_thread_eigen=false"
 if _FLAG not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
+
+# One persistent XLA compilation cache for the whole session: the suite's cost is mostly
+# compilation, and several programs are compiled again by a later module (after the
+# in-memory caches are cleared, see below) or by a notebook kernel (a separate process,
+# which inherits this environment variable).  Measured: the high-speed car's
+# `critical_speed` compiles in 59 s, then 17 s (tracing and lowering only) in a second
+# process; notebook 05 recompiles the gradient the vehicle tests compiled (~200 s).
+# The directory is new for every session (a clean clone never sees a stale entry) and is
+# removed at exit; a JAX_COMPILATION_CACHE_DIR set by the caller is used as it is.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _CACHE = tempfile.mkdtemp(prefix="jaxrail-test-xla-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
+    atexit.register(shutil.rmtree, _CACHE, True)
 
 
 @pytest.fixture(autouse=True, scope="module")
