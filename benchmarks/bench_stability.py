@@ -146,8 +146,9 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         return t
 
     def measure_together(*named, reps=repeats):
-        """Best-of-``reps`` times of several (name, fn, args) run in alternation, so that a
-        slow spell of the (shared, virtual) machine hits every contender of a ratio alike."""
+        """Best times of several (name, fn, args) over max(``reps``, number of contenders)
+        rounds run in alternation, so that a slow spell of the (shared, virtual) machine
+        hits every contender of a ratio alike and each takes every place in the order once."""
         best = {}
         for name, fn, args in named:
             print(f"  {name} ...", flush=True)
