@@ -22,6 +22,16 @@ _FLAG = "--xla_cpu_multi_thread_eigen=false"
 if _FLAG not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
 
+# LLVM optimisation level 1 instead of XLA's default 2 for the suite (a caller's own
+# setting is kept): the suite is compile-bound.  Measured on the 2-core machine: the
+# second derivative of the high-speed car's rhs (what jax.grad of `critical_speed`
+# compiles) 130 s -> 92 s (84 s at level 0) with the same run time (7.4 vs 7.6 ms); the
+# fixed-step-vs-adaptive simulation test, which is run-time-bound, 97.5 s -> 97.8 s
+# (119 s at level 0, hence not 0); the conicity `characterise` test's compiles 42 -> 38 s.
+# Same IEEE semantics (fast-math stays off); see docs/conventions.md, "Compile time".
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ["XLA_FLAGS"] + " --xla_backend_optimization_level=1").strip()
+
 # One persistent XLA compilation cache for the whole session: the suite's cost is mostly
 # compilation, and several programs are compiled again by a later module (after the
 # in-memory caches are cleared, see below) or by a notebook kernel (a separate process,
