@@ -244,8 +244,9 @@ def rootlocus(
 
     from jaxrail import stability as st
 
+    speeds = np.asarray(_range_kmh(speeds_kmh))          # bad options fail before any model is built
     model = _stability_model(vehicle, conicity)
-    rl = st.root_locus(model, np.asarray(_range_kmh(speeds_kmh)))
+    rl = st.root_locus(model, speeds)
     t = st.thmm(rl)
     typer.echo(f"{'speed [km/h]':>12s} {'THMM ζ':>8s} {'f [Hz]':>7s}  kind")
     for v, z, f, k in zip(np.asarray(rl.speed) * 3.6, t["damping_ratio"], t["frequency"], t["kind"]):
@@ -283,8 +284,8 @@ def critical_speed_cmd(
 
     from jaxrail import stability as st
 
-    model = _stability_model(vehicle, conicity)
     lo, hi = _range_kmh(bracket_kmh)
+    model = _stability_model(vehicle, conicity)
 
     def vc(m):
         return st.critical_speed(m, threshold=threshold, bracket=(lo, hi)).speed
@@ -448,7 +449,7 @@ def simulate_cmd(
     t_final: Optional[float] = typer.Option(None, help="simulated time [s] (default: to the end of the track)"),
     conicity: Optional[float] = typer.Option(None, help="linear contact of this conicity instead of S1002/UIC60"),
     config: str = typer.Option("full", help="model config: full or lateral"),
-    solver: str = typer.Option("rk4", help="rk4 (fixed 1 ms, default), tsit5, dopri5, kvaerno5"),
+    solver: str = typer.Option("rk4", help="rk4 (fixed 2 ms, the library default), tsit5, dopri5, kvaerno5"),
     out: Path = typer.Option(Path("run.npz"), help="output .npz (ts, ys, status and every signal, SI)"),
     plot: bool = typer.Option(False, help="also write <out>.png (carbody, frame, wheelset signals)"),
 ):
