@@ -179,7 +179,7 @@ def demo(
         return contact.nominal_conicity(t)
 
     d0 = 0.5e-3
-    c3, dc3 = jax.value_and_grad(c3_of_depth)(d0)
+    c3, dc3 = jax.jit(jax.value_and_grad(c3_of_depth))(d0)   # jitted: one compilation, not op by op
     typer.echo(f"\nC3 at hollow depth 0.5 mm = {float(c3):.4f};  dC3/d(depth) = {float(dc3) * 1e-3:+.4f} per mm "
                "(exact gradient through the contact search)")
     summary["dC3_ddepth_per_mm"] = float(dc3) * 1e-3

@@ -147,9 +147,10 @@ def test_gradient_wrt_hollow_wear_depth_matches_finite_differences():
         return t.delta_r_at(0.003)
 
     d0, h = 0.5e-3, 1e-6
-    g_rev = jax.grad(dr3)(d0)
-    g_fwd = jax.jacfwd(dr3)(d0)
-    fd = (dr3(d0 + h) - dr3(d0 - h)) / (2 * h)
+    g_rev = jax.jit(jax.grad(dr3))(d0)       # jitted: one compilation each (eager grad: test below)
+    g_fwd = jax.jit(jax.jacfwd(dr3))(d0)
+    dr3_jit = jax.jit(dr3)
+    fd = (dr3_jit(d0 + h) - dr3_jit(d0 - h)) / (2 * h)
     np.testing.assert_allclose(g_rev, fd, rtol=1e-4)
     np.testing.assert_allclose(g_fwd, g_rev, rtol=1e-10)
     assert abs(float(g_rev)) > 0.05  # a real sensitivity, not a zero gradient
