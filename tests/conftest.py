@@ -18,9 +18,14 @@ import tempfile
 
 import pytest
 
-_FLAG = "--xla_cpu_multi_thread_eigen=false"
-if _FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
+def _add_xla_flag(flag: str) -> None:
+    """Append ``--name=value`` to XLA_FLAGS unless the caller already sets ``name``."""
+    name = flag.split("=")[0]
+    if name not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
+
+
+_add_xla_flag("--xla_cpu_multi_thread_eigen=false")
 
 # LLVM optimisation level 1 instead of XLA's default 2 for the suite (a caller's own
 # setting is kept): the suite is compile-bound.  Measured on the 2-core machine: the
@@ -29,8 +34,7 @@ if _FLAG not in os.environ.get("XLA_FLAGS", ""):
 # fixed-step-vs-adaptive simulation test, which is run-time-bound, 97.5 s -> 97.8 s
 # (119 s at level 0, hence not 0); the conicity `characterise` test's compiles 42 -> 38 s.
 # Same IEEE semantics (fast-math stays off); see docs/conventions.md, "Compile time".
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ["XLA_FLAGS"] + " --xla_backend_optimization_level=1").strip()
+_add_xla_flag("--xla_backend_optimization_level=1")
 
 # One persistent XLA compilation cache for the whole session: the suite's cost is mostly
 # compilation, and several programs are compiled again by a later module (after the

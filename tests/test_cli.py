@@ -34,6 +34,14 @@ def _numbers(line: str) -> list[float]:
     return [float(x) for x in re.findall(r"[-+]?\d+\.\d+(?:e[-+]?\d+)?", line)]
 
 
+def _lateral_car(lam: float, name: str | None = "linear conicity"):
+    """The model the stability / simulate commands build for ``--conicity lam``."""
+    params = jr.vehicles.high_speed_car()
+    kw = {} if name is None else {"name": name}
+    table = ContactTable.from_conicity(lam, r0=float(params.wheelset.radius), **kw)
+    return jr.VehicleModel(params, table, config="lateral")
+
+
 def test_conicity_command_equals_library_with_mm_options():
     """--cant 1/40, --hollow-depth/-centre in mm → hollow_wear(s1002, 0.6e-3, 0.040, 0.003)."""
     out = _run("conicity", "--wheel", "s1002", "--rail", "uic60", "--cant", "1/40", "--gauge", "1.435",
@@ -56,9 +64,7 @@ def test_conicity_command_equals_library_with_mm_options():
 def test_critical_speed_command_equals_library_in_kmh():
     """--bracket-kmh 72:1440 is (20, 400) m/s; the printed speed is km/h."""
     out = _run("critical-speed", "--vehicle", "high_speed_car", "--conicity", "0.18", "--bracket-kmh", "72:1440")
-    params = jr.vehicles.high_speed_car()
-    model = jr.VehicleModel(params, ContactTable.from_conicity(0.18, r0=float(params.wheelset.radius),
-                                                               name="linear conicity"), config="lateral")
+    model = _lateral_car(0.18)
     ref = st.critical_speed(model, bracket=(20.0, 400.0))
     assert int(ref.status) == st.CS_NEWTON
     line = next(line for line in out.splitlines() if line.startswith("critical speed"))
@@ -70,9 +76,7 @@ def test_critical_speed_command_equals_library_in_kmh():
 
 def test_rootlocus_command_equals_library():
     out = _run("rootlocus", "--vehicle", "high_speed_car", "--conicity", "0.18", "--speeds-kmh", "100:500:200")
-    params = jr.vehicles.high_speed_car()
-    model = jr.VehicleModel(params, ContactTable.from_conicity(0.18, r0=float(params.wheelset.radius),
-                                                               name="linear conicity"), config="lateral")
+    model = _lateral_car(0.18)
     speeds = np.array([100.0, 300.0, 500.0]) / 3.6
     t = st.thmm(st.root_locus(model, speeds))
     rows = [line.split() for line in out.splitlines() if re.match(r"^\s+\d+\s+[-\d.]+\s+[\d.]+\s+\w+$", line)]
@@ -91,9 +95,7 @@ def test_simulate_command_writes_the_library_solution(tmp_path):
                "--speed-kmh", "180", "--track", "german-low", "--length", "200", "--t-final", "0.2",
                "--out", str(path))
     assert "wrote" in out and path.is_file()
-    params = jr.vehicles.high_speed_car()
-    model = jr.VehicleModel(params, ContactTable.from_conicity(0.18, r0=float(params.wheelset.radius)),
-                            config="lateral")
+    model = _lateral_car(0.18, name=None)
     trk = jr.track.straight(irregularity=jr.track.irregularity("german-low", 200.0, seed=0))
     sol = jr.simulate(model, trk, 50.0, 0.2, s0=30.0)
     got = np.load(path)
