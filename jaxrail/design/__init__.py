@@ -1,0 +1,13 @@
+"""Design studies on populations of models: design spaces and sampling, multi-objective
+optimisation (NSGA-II) and sensitivity analysis.
+
+See docs/design.md and notebooks/07_design_studies.ipynb.
+"""
+
+from jaxrail.design.nsga2 import (ParetoResult, crowding_distance, dominates, nondominated_rank, nsga2,
+                                  polynomial_mutation, sbx_crossover)
+from jaxrail.design.sensitivity import elasticities, pearson
+from jaxrail.design.space import DesignSpace, Parameter
+
+__all__ = ["DesignSpace", "Parameter", "nsga2", "ParetoResult", "nondominated_rank", "crowding_distance",
+           "dominates", "sbx_crossover", "polynomial_mutation", "pearson", "elasticities"]
