@@ -60,7 +60,8 @@ def nondominated_rank(F: Float[Array, "N M"], feasible: Bool[Array, " N"] | None
 
     ``n_required``: stop once at least this many members are ranked (the rest get
     `numpy.iinfo(int32).max`); NSGA-II's survival needs only the fronts that fill the next
-    population.  Cost O(N² M) memory-light comparisons per front."""
+    population.  Cost: N² M comparisons once (an N² boolean domination matrix), then N²/32
+    word operations per front."""
     F = jnp.asarray(F)
     if F.ndim != 2:
         raise ValueError(f"nondominated_rank: F must be (N, M), got shape {F.shape}")
@@ -69,6 +70,19 @@ def nondominated_rank(F: Float[Array, "N M"], feasible: Bool[Array, " N"] | None
         feasible = jnp.all(jnp.isfinite(F), axis=1)
     D = _domination_matrix(F, feasible)
     need = N if n_required is None else min(int(n_required), N)
+    count0 = jnp.sum(D, axis=0, dtype=jnp.int32)
+    # dominators packed 32 to a word: Dt[j, w] bit b = D[32w + b, j]; removing a front then
+    # costs N·N/32 AND + popcount operations instead of N² (measured at N = 10 000 on the
+    # 2-core machine: ranking the 61 fronts that fill 5 000 places 3.9 s -> 0.73 s)
+    W = -(-N // 32)
+    pad = W * 32 - N
+    shifts = jnp.arange(32, dtype=jnp.uint32)
+
+    def pack(b):                                     # (W*32, ...) bool -> (W, ...) uint32
+        b = b.reshape((W, 32) + b.shape[1:]).astype(jnp.uint32)
+        return jnp.sum(b << shifts.reshape((1, 32) + (1,) * (b.ndim - 2)), axis=1, dtype=jnp.uint32)
+
+    Dt = pack(jnp.pad(D, ((0, pad), (0, 0)))).T      # (N, W)
 
     def cond(c):
         rank, _, k = c
@@ -78,11 +92,12 @@ def nondominated_rank(F: Float[Array, "N M"], feasible: Bool[Array, " N"] | None
         rank, count, k = c
         front = (count == 0) & (rank == _UNRANKED)
         rank = jnp.where(front, k, rank)
-        count = count - jnp.sum(D & front[:, None], axis=0, dtype=jnp.int32)
-        return rank, count, k + 1
+        fb = pack(jnp.pad(front, (0, pad)))
+        removed = jnp.sum(jax.lax.population_count(Dt & fb[None, :]), axis=1, dtype=jnp.int32)
+        return rank, count - removed, k + 1
 
     rank0 = jnp.full((N,), _UNRANKED, jnp.int32)
-    rank, _, _ = jax.lax.while_loop(cond, body, (rank0, jnp.sum(D, axis=0, dtype=jnp.int32), jnp.int32(0)))
+    rank, _, _ = jax.lax.while_loop(cond, body, (rank0, count0, jnp.int32(0)))
     return rank
 
 

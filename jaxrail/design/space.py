@@ -28,6 +28,13 @@ from jaxtyping import Array, Float
 __all__ = ["Parameter", "DesignSpace"]
 
 
+def _as_float(x):
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return x        # reported with the parameter's name by Parameter.__check_init__
+
+
 class Parameter(eqx.Module):
     """One design variable.
 
@@ -40,16 +47,20 @@ class Parameter(eqx.Module):
 
     name: str = eqx.field(static=True)
     where: Callable = eqx.field(static=True)
-    low: float = eqx.field(static=True)
-    high: float = eqx.field(static=True)
-    log: bool = eqx.field(static=True, default=False)
+    low: float = eqx.field(static=True, converter=_as_float)
+    high: float = eqx.field(static=True, converter=_as_float)
+    log: bool = eqx.field(static=True, default=False, converter=bool)
 
     def __check_init__(self):
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"Parameter.name must be a non-empty string, got {self.name!r}")
         if not callable(self.where):
             raise TypeError(f"Parameter {self.name!r}: where must be a callable model -> leaf")
-        lo, hi = float(self.low), float(self.high)
+        for field in ("low", "high"):
+            if not isinstance(getattr(self, field), float):
+                raise TypeError(f"Parameter {self.name!r}: {field} must be a real number, got "
+                                f"{getattr(self, field)!r}")
+        lo, hi = self.low, self.high
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ValueError(f"Parameter {self.name!r}: bounds must be finite with low < high, got "
                              f"low={self.low}, high={self.high}")
