@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import jaxrail as jr
-from jaxrail.design import (DesignSpace, Parameter, crowding_distance, elasticities, nondominated_rank, nsga2,
-                            pearson, polynomial_mutation, sbx_crossover)
+from jaxrail.design import (DesignSpace, Parameter, correlation_ratio, crowding_distance, elasticities, mdrm,
+                            nondominated_rank, nsga2, pearson, polynomial_mutation, sbx_crossover)
 
 
 def _brute_ranks(F):
@@ -138,6 +138,10 @@ def test_latin_hypercube_is_stratified_and_maps_to_the_bounds():
     th = np.asarray(sp.values(jnp.asarray([[0.0, 0.0], [1.0, 1.0], [0.5, 0.5]])))
     np.testing.assert_allclose(th, [[2e5, 1e7], [2e6, 1e8], [np.sqrt(2e5 * 2e6), 5.5e7]], rtol=1e-12)
     np.testing.assert_allclose(np.asarray(sp.unit(sp.values(jnp.asarray(u)))), u, atol=1e-12)
+    w = np.asarray(sp.sample(jax.random.key(2), 4000, method="uniform"))
+    assert w.shape == (4000, 2) and w.min() >= 0 and w.max() < 1 and abs(w.mean() - 0.5) < 0.02
+    with pytest.raises(ValueError, match="method"):
+        sp.sample(jax.random.key(2), 4, method="sobol")
 
 
 def test_apply_sets_the_leaves_under_vmap():
@@ -195,3 +199,61 @@ def test_elasticities_match_finite_differences_on_the_analytic_critical_speed():
         fd = (float(study(sp.apply_values(wheelset, jnp.asarray(up)))) -
               float(study(sp.apply_values(wheelset, jnp.asarray(dn))))) / (2 * h * th0[i]) * th0[i] / v0
         np.testing.assert_allclose(e[i], fd, rtol=1e-6, atol=1e-9)
+
+
+def _unit_space(d):
+    return DesignSpace([Parameter(f"x{i}", (lambda m, i=i: m[i]), 0.0, 1.0) for i in range(d)])
+
+
+def test_mdrm_is_exact_for_a_product_function_uniform_inputs():
+    """f(u) = Πᵢ (1 + aᵢ uᵢ²), uᵢ ~ U(0, 1): closed-form moments E = 1 + a/3,
+    E² = 1 + 2a/3 + a²/5 give the ANOVA indices; M-DRM with 4 Gauss–Legendre points is exact."""
+    a = np.array([5.0, 1.0, 0.2, 0.0])
+    fn = lambda u: jnp.prod(1.0 + jnp.asarray(a) * u ** 2, axis=1)  # noqa: E731
+    res = mdrm(fn, _unit_space(4), n_points=4)
+    al, be = 1 + a / 3, 1 + 2 * a / 3 + a ** 2 / 5
+    V = np.prod(be) - np.prod(al ** 2)
+    S = (be - al ** 2) * np.prod(al ** 2) / al ** 2 / V
+    ST = 1 - np.array([np.prod(np.delete(be, i)) * al[i] ** 2 - np.prod(al ** 2) for i in range(4)]) / V
+    np.testing.assert_allclose(res.first_order, S, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(res.total, ST, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(res.mean, np.prod(al), rtol=1e-12)
+    np.testing.assert_allclose(res.variance, V, rtol=1e-10)
+    assert res.evaluations == 4 * 4 + 1 and res.total[3] == 0.0
+
+
+def test_mdrm_normal_inputs_and_vector_outputs():
+    """f = Πᵢ exp(bᵢ uᵢ), uᵢ ~ N(1/2, σ²) (lognormal f): βᵢ/αᵢ² = exp(bᵢ²σ²), so
+    Sᵢ = (exp(bᵢ²σ²) − 1)/(Πₖ exp(bₖ²σ²) − 1); a second output column with other bᵢ."""
+    b = np.array([[3.0, 0.5], [1.0, 2.0], [0.1, 0.0]])          # (d, M)
+    sig = 0.2
+    fn = lambda u: jnp.exp(u @ jnp.asarray(b))                      # noqa: E731  (n, M)
+    res = mdrm(fn, _unit_space(3), n_points=12, distribution="normal", sigma=sig)
+    r = np.exp(b ** 2 * sig ** 2)
+    np.testing.assert_allclose(res.first_order, (r - 1) / (np.prod(r, axis=0) - 1), rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(res.total, (1 - 1 / r) / (1 - 1 / np.prod(r, axis=0)), rtol=1e-9, atol=1e-14)
+    assert res.first_order.shape == (3, 2)
+
+
+def test_mdrm_flags_a_constant_output_and_checks_its_arguments():
+    res = mdrm(lambda u: jnp.ones(u.shape[0]), _unit_space(2), n_points=3)
+    assert np.all(np.isnan(res.first_order)) and np.all(np.isnan(res.total))
+    with pytest.raises(ValueError, match="n_points"):
+        mdrm(lambda u: u[:, 0], _unit_space(2), n_points=1)
+    with pytest.raises(ValueError, match="distribution"):
+        mdrm(lambda u: u[:, 0], _unit_space(2), distribution="beta")
+
+
+def test_correlation_ratio_estimates_the_first_order_indices():
+    """Pearson's correlation ratio from 20 000 uniform samples of the product function of
+    the M-DRM test against its analytic first-order indices (sampling error ~0.01)."""
+    a = np.array([5.0, 1.0, 0.2])
+    u = np.random.default_rng(7).uniform(size=(20000, 3))
+    y = np.prod(1.0 + a * u ** 2, axis=1)
+    al, be = 1 + a / 3, 1 + 2 * a / 3 + a ** 2 / 5
+    S = (be / al ** 2 - 1) / (np.prod(be / al ** 2) - 1)
+    eta = correlation_ratio(u, y, bins=40)
+    np.testing.assert_allclose(eta, S, atol=0.015)
+    assert np.all(np.isnan(correlation_ratio(u, np.ones(20000))))
+    with pytest.raises(ValueError, match="bins"):
+        correlation_ratio(u[:10], y[:10], bins=20)

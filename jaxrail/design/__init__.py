@@ -6,8 +6,9 @@ See docs/design.md and notebooks/07_design_studies.ipynb.
 
 from jaxrail.design.nsga2 import (ParetoResult, crowding_distance, dominates, nondominated_rank, nsga2,
                                   polynomial_mutation, sbx_crossover)
-from jaxrail.design.sensitivity import elasticities, pearson
-from jaxrail.design.space import DesignSpace, Parameter
+from jaxrail.design.sensitivity import MDRMResult, correlation_ratio, elasticities, mdrm, pearson
+from jaxrail.design.space import DesignSpace, Parameter, latin_hypercube
 
-__all__ = ["DesignSpace", "Parameter", "nsga2", "ParetoResult", "nondominated_rank", "crowding_distance",
-           "dominates", "sbx_crossover", "polynomial_mutation", "pearson", "elasticities"]
+__all__ = ["DesignSpace", "Parameter", "latin_hypercube", "nsga2", "ParetoResult", "nondominated_rank", "crowding_distance",
+           "dominates", "sbx_crossover", "polynomial_mutation", "pearson", "correlation_ratio", "elasticities", "mdrm",
+           "MDRMResult"]

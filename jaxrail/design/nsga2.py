@@ -32,6 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from jaxrail.design.space import latin_hypercube
+
 __all__ = ["dominates", "nondominated_rank", "crowding_distance", "sbx_crossover", "polynomial_mutation",
            "nsga2", "ParetoResult"]
 
@@ -288,8 +290,7 @@ def nsga2(objective: Callable[[Array], Array], dimension: int, *, key, populatio
         raise ValueError(f"nsga2: mutation probability must be in [0, 1], got {mutation}")
     key, k0 = jax.random.split(key)
     if initial is None:
-        strata = jax.vmap(lambda k: jax.random.permutation(k, N))(jax.random.split(k0, d)).T
-        X = np.asarray((strata + jax.random.uniform(jax.random.fold_in(k0, 1), (N, d))) / N)
+        X = np.asarray(latin_hypercube(k0, N, d))
     else:
         X = np.asarray(initial, dtype=float)
         if X.shape != (N, d):

@@ -25,7 +25,16 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-__all__ = ["Parameter", "DesignSpace"]
+__all__ = ["Parameter", "DesignSpace", "latin_hypercube"]
+
+
+def latin_hypercube(key, n: int, d: int) -> Float[Array, "n d"]:
+    """``n`` points of a Latin hypercube in [0, 1]ᵈ (McKay, Beckman & Conover 1979): in every
+    dimension each of the n strata [k/n, (k+1)/n) holds exactly one point, uniform inside it,
+    the strata of the dimensions paired by independent random permutations."""
+    k_perm, k_off = jax.random.split(key)
+    strata = jax.vmap(lambda k: jax.random.permutation(k, n))(jax.random.split(k_perm, d)).T   # (n, d)
+    return (strata + jax.random.uniform(k_off, (n, d), jnp.result_type(float))) / n
 
 
 def _as_float(x):
@@ -155,14 +164,12 @@ class DesignSpace(eqx.Module):
         n = int(n)
         if n < 1:
             raise ValueError(f"DesignSpace.sample: n must be >= 1, got {n}")
-        d, dtype = self.dimension, jnp.result_type(float)
+        d = self.dimension
         if method == "uniform":
-            return jax.random.uniform(key, (n, d), dtype)
+            return jax.random.uniform(key, (n, d), jnp.result_type(float))
         if method != "lhs":
             raise ValueError(f"DesignSpace.sample: method must be 'lhs' or 'uniform', got {method!r}")
-        k_perm, k_off = jax.random.split(key)
-        strata = jax.vmap(lambda k: jax.random.permutation(k, n))(jax.random.split(k_perm, d)).T   # (n, d)
-        return (strata + jax.random.uniform(k_off, (n, d), dtype)) / n
+        return latin_hypercube(key, n, d)
 
     def table(self, u) -> str:
         """The designs u (n, d) as a text table of physical values."""
