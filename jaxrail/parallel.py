@@ -114,7 +114,7 @@ def _to_host(tree):
 
 def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, chunk_size: int | None = None,
                    devices: Sequence | None = None, progress: bool = False, label: str = "population_map",
-                   unit: tuple[str, float] = ("member", 1.0)) -> Any:
+                   unit: tuple[str, float] = ("member", 1.0), pad_to_chunk: bool = False) -> Any:
     """``fn(shared, member)`` for every member, sharded across ``devices`` and in chunks.
 
     Args:
@@ -124,11 +124,16 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
         shared: pytree seen by every member (arrays are replicated).
         members: pytree whose array leaves carry the population axis (size B).
         chunk_size: members per chunk (default: all of them); rounded up to a multiple of
-            the device count.
+            the device count.  A population smaller than ``chunk_size`` runs as one chunk
+            of its own size (a new shape compiles again) unless ``pad_to_chunk``.
         devices: devices to shard over (default ``jax.devices()``).
         progress: print one line per chunk to stderr (members done, elapsed, rate).
         label, unit: for the progress line; ``unit = (name, weight)`` reports
             ``weight × members`` per second (e.g. ``("member*sim-s", t_final)``).
+        pad_to_chunk: pad a smaller population up to ``chunk_size`` (copies of its last
+            member, discarded), so that calls with any population size reuse one
+            compilation (e.g. an optimiser's generations, then a sensitivity study's
+            d·N + 1 designs).
 
     Returns:
         ``fn``'s output with a leading axis B, as NumPy arrays on the host.
@@ -139,7 +144,7 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
     chunk = n if chunk_size is None else int(chunk_size)
     if chunk < 1:
         raise ValueError(f"{label}: chunk_size must be >= 1, got {chunk_size}")
-    chunk = -(-min(chunk, n) // n_dev) * n_dev
+    chunk = -(-(chunk if pad_to_chunk else min(chunk, n)) // n_dev) * n_dev
     n_chunks = -(-n // chunk)
     results = []
     t_start = time.perf_counter()

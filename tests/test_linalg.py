@@ -82,7 +82,7 @@ def test_modes_eig_gradient_through_sequential_primal():
     assert abs(float(g[3, 1, 2]) - float(fd)) <= 1e-6 * max(1.0, abs(float(fd)))
 
 
-def test_population_map_chunks_and_padding_equal_vmap():
+def test_population_map_chunks_and_padding_equal_vmap(monkeypatch):
     fn = lambda shared, m: {"y": shared["a"] * m["x"] ** 2, "s": jnp.sum(m["v"])}  # noqa: E731
     members = {"x": jnp.arange(7.0), "v": jnp.ones((7, 3)) * jnp.arange(7.0)[:, None]}
     out = population_map(fn, {"a": jnp.asarray(2.0)}, members, chunk_size=3)
@@ -93,6 +93,18 @@ def test_population_map_chunks_and_padding_equal_vmap():
         leading_size({"x": jnp.ones(3), "y": jnp.ones(4)})
     with pytest.raises(ValueError, match="chunk_size"):
         population_map(fn, {"a": 1.0}, members, chunk_size=0)
+    # pad_to_chunk: a population smaller than the chunk runs in the chunk's shape
+    import jaxrail.parallel as par
+
+    sizes = []
+    run = par._run_vmap
+    monkeypatch.setattr(par, "_run_vmap", lambda f, sh, m: (sizes.append(leading_size(m)), run(f, sh, m))[1])
+    small = jax.tree.map(lambda x: x[:2], members)
+    one = jax.devices()[:1]
+    out = population_map(fn, {"a": jnp.asarray(2.0)}, small, chunk_size=5, pad_to_chunk=True, devices=one)
+    population_map(fn, {"a": jnp.asarray(2.0)}, small, chunk_size=5, devices=one)
+    np.testing.assert_array_equal(out["y"], 2.0 * np.arange(2.0) ** 2)
+    assert sizes == [5, 2]
 
 
 def test_critical_speed_batch_equals_analytic_and_vmap():

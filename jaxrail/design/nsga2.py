@@ -48,7 +48,7 @@ def dominates(fa: Float[Array, " M"], fb: Float[Array, " M"]) -> Bool[Array, ""]
 def _domination_matrix(F, feasible):
     """D[i, j] = member i dominates member j (constraint-domination for infeasible ones)."""
     Fs = jnp.where(feasible[:, None], F, 0.0)
-    pareto = jnp.all(Fs[:, None, :] <= Fs[None, :, :], -1) & jnp.any(Fs[:, None, :] < Fs[None, :, :], -1)
+    pareto = jax.vmap(jax.vmap(dominates, (None, 0)), (0, None))(Fs, Fs)
     fi, fj = feasible[:, None], feasible[None, :]
     return (pareto & fi & fj) | (fi & ~fj)
 

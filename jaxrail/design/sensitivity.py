@@ -106,10 +106,10 @@ def elasticities(study: Callable, model, space: DesignSpace, u: Float[Array, " d
         theta = space.values(u)
 
     def f(th):
-        return jnp.asarray(study(space.apply_values(model, th)))
+        y = jnp.asarray(study(space.apply_values(model, th)))
+        return y, y
 
-    y = f(theta)
-    J = jax.jacfwd(f)(theta)                       # (... , d)
+    J, y = jax.jacfwd(f, has_aux=True)(theta)      # J (..., d); y from the same primal pass
     J = jnp.moveaxis(J, -1, 0)                     # (d, ...)
     return J * theta.reshape((-1,) + (1,) * y.ndim) / y
 
