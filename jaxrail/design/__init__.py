@@ -1,9 +1,11 @@
 """Design studies on populations of models: design spaces and sampling, multi-objective
-optimisation (NSGA-II) and sensitivity analysis.
+optimisation (NSGA-II, MOPSO), front indicators and sensitivity analysis.
 
 See docs/design.md and notebooks/07_design_studies.ipynb.
 """
 
+from jaxrail.design.indicators import generational_distance, hypervolume
+from jaxrail.design.mopso import grid_cells, mopso
 from jaxrail.design.nsga2 import (ParetoResult, crowding_distance, dominates, nondominated_rank, nsga2,
                                   polynomial_mutation, sbx_crossover)
 from jaxrail.design.sensitivity import MDRMResult, correlation_ratio, elasticities, mdrm, pearson
@@ -11,4 +13,4 @@ from jaxrail.design.space import DesignSpace, Parameter, latin_hypercube
 
 __all__ = ["DesignSpace", "Parameter", "latin_hypercube", "nsga2", "ParetoResult", "nondominated_rank", "crowding_distance",
            "dominates", "sbx_crossover", "polynomial_mutation", "pearson", "correlation_ratio", "elasticities", "mdrm",
-           "MDRMResult"]
+           "MDRMResult", "mopso", "grid_cells", "hypervolume", "generational_distance"]
