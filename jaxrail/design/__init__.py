@@ -1,9 +1,11 @@
 """Design studies on populations of models: design spaces and sampling, multi-objective
-optimisation (NSGA-II, MOPSO), front indicators and sensitivity analysis.
+optimisation (NSGA-II, MOPSO), front indicators and sensitivity analysis (Pearson, M-DRM, RBF-HDMR,
+elasticities).
 
 See docs/design.md and notebooks/07_design_studies.ipynb.
 """
 
+from jaxrail.design.hdmr import HDMRResult, HDMRSurrogate, rbf_hdmr
 from jaxrail.design.indicators import generational_distance, hypervolume
 from jaxrail.design.mopso import grid_cells, mopso
 from jaxrail.design.nsga2 import (ParetoResult, crowding_distance, dominates, nondominated_rank, nsga2,
@@ -13,4 +15,5 @@ from jaxrail.design.space import DesignSpace, Parameter, latin_hypercube
 
 __all__ = ["DesignSpace", "Parameter", "latin_hypercube", "nsga2", "ParetoResult", "nondominated_rank", "crowding_distance",
            "dominates", "sbx_crossover", "polynomial_mutation", "pearson", "correlation_ratio", "elasticities", "mdrm",
-           "MDRMResult", "mopso", "grid_cells", "hypervolume", "generational_distance"]
+           "MDRMResult", "mopso", "grid_cells", "hypervolume", "generational_distance",
+           "rbf_hdmr", "HDMRResult", "HDMRSurrogate"]
