@@ -43,7 +43,7 @@ def test_minimize_stops_on_an_active_bound_and_flags_a_failing_member():
     st = np.asarray(res.status)
     assert st[1] == OPT_NONFINITE and np.all(np.asarray(res.u[1]) == [0.8, 0.2])
     assert st[0] == OPT_CONVERGED and st[2] == OPT_CONVERGED
-    np.testing.assert_allclose(res.u[[0, 2]], 0.4, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(res.u)[[0, 2]], 0.4, atol=1e-6)
 
 
 def test_pareto_front_reaches_the_non_convex_fonseca_fleming_front():
