@@ -67,8 +67,33 @@ def _projected_gradient_norm(u, g):
     return jnp.max(jnp.abs(u - jnp.clip(u - g, 0.0, 1.0)))
 
 
-def _minimize_one(loss, u0, optimizer, steps, gtol, ftol, patience):
-    vg = jax.value_and_grad(loss)
+def _value_and_grad(loss, mode, d):
+    """``u -> (loss, ∇loss)`` by reverse mode, or by forward mode (d tangents: cheaper to
+    compile and often to run for a few parameters through models that are themselves
+    Jacobians, such as the eigen-analysis of a linearisation)."""
+    if mode == "auto":
+        mode = "forward" if d <= _FORWARD_MAX_D else "reverse"
+    if mode == "reverse":
+        return jax.value_and_grad(loss)
+    if mode != "forward":
+        raise ValueError(f"minimize: mode must be 'auto', 'forward' or 'reverse', got {mode!r}")
+
+    def f(v):
+        y = loss(v)
+        return y, y
+
+    def vg(u):
+        g, val = jax.jacfwd(f, has_aux=True)(u)
+        return val, g
+    return vg
+
+
+#: `mode="auto"` differentiates forward up to this many design variables.
+_FORWARD_MAX_D = 16
+
+
+def _minimize_one(loss, u0, optimizer, steps, gtol, ftol, patience, mode="auto"):
+    vg = _value_and_grad(loss, mode, u0.shape[-1])
     f0, g0 = vg(u0)
     bad0 = ~(jnp.isfinite(f0) & jnp.all(jnp.isfinite(g0)))
     conv0 = ~bad0 & (_projected_gradient_norm(u0, g0) < gtol)
@@ -109,7 +134,7 @@ def _minimize_one(loss, u0, optimizer, steps, gtol, ftol, patience):
 
 def minimize(loss: Callable[[Array], Array], u0: Float[Array, "... d"], *,
              optimizer: optax.GradientTransformation | None = None, steps: int = 300, gtol: float = 1e-6,
-             ftol: float = 1e-9, patience: int | None = None) -> OptimizeResult:
+             ftol: float = 1e-9, patience: int | None = None, mode: str = "auto") -> OptimizeResult:
     """Minimise a differentiable scalar ``loss(u)`` over the unit cube from one start
     (u0 (d,)) or many (u0 (N, d), vmapped, one compilation).
 
@@ -123,12 +148,18 @@ def minimize(loss: Callable[[Array], Array], u0: Float[Array, "... d"], *,
         gtol: stop when the projected-gradient norm is below it.
         ftol, patience: stop when the best loss has not improved by ftol (relative) in
             ``patience`` consecutive steps (default None: never; Adam is not monotone).
+        mode: gradient by ``"forward"`` mode (d Jacobian-vector products), ``"reverse"``
+            mode, or ``"auto"``: forward for d ≤ 16.  Forward mode avoids reverse-over-
+            forward differentiation of studies that are themselves Jacobians (measured:
+            the reverse-mode gradient of the Bo-Bo locomotive's least damping ratio did
+            not finish compiling in 13 min on the 2-core machine; forward mode: see
+            docs/design.md).
 
     Returns:
         `OptimizeResult` (with the start axis of u0).
     """
     u0 = _check_start(u0, "minimize")
-    run = _runner(loss, optimizer, steps, gtol, ftol, patience)
+    run = _runner(loss, optimizer, steps, gtol, ftol, patience, mode)
     if u0.ndim == 2:
         run = jax.vmap(run)
     return eqx.filter_jit(run)(u0)
@@ -143,7 +174,7 @@ def _check_start(u0, owner):
     return u0
 
 
-def _runner(loss, optimizer=None, steps=300, gtol=1e-6, ftol=1e-9, patience=None):
+def _runner(loss, optimizer=None, steps=300, gtol=1e-6, ftol=1e-9, patience=None, mode="auto"):
     if int(steps) < 1:
         raise ValueError(f"minimize: steps must be >= 1, got {steps}")
     patience = int(steps) + 1 if patience is None else patience
@@ -152,7 +183,9 @@ def _runner(loss, optimizer=None, steps=300, gtol=1e-6, ftol=1e-9, patience=None
     if optimizer is None:               # Adam, step 2 % of the range decaying to 0.02 % (cosine)
         optimizer = optax.adam(optax.cosine_decay_schedule(0.02, int(steps), alpha=0.01))
     opt = optax.with_extra_args_support(optimizer)
-    return lambda u: _minimize_one(loss, u, opt, int(steps), float(gtol), float(ftol), int(patience))
+    if mode not in ("auto", "forward", "reverse"):
+        raise ValueError(f"minimize: mode must be 'auto', 'forward' or 'reverse', got {mode!r}")
+    return lambda u: _minimize_one(loss, u, opt, int(steps), float(gtol), float(ftol), int(patience), mode)
 
 
 def simplex_weights(n: int, m: int = 2) -> np.ndarray:
@@ -215,7 +248,7 @@ def pareto_front(objective: Callable[[Array], Array], u0: Float[Array, "K d"], w
             first minimised alone from every start (K·M extra runs, one vmapped call); z
             is the best value of each objective minus 1 % of its range σ = (worst value
             of that objective at the other objectives' minimisers) − (best).
-        **minimize_kw: passed to `minimize` (optimizer, steps, gtol, ftol, patience).
+        **minimize_kw: passed to `minimize` (optimizer, steps, gtol, ftol, patience, mode).
 
     Returns:
         `ParetoFront`; check ``optimization.status`` per point.
