@@ -25,6 +25,11 @@ def test_minimize_many_starts_equals_a_loop_and_finds_the_minimum():
         one = minimize(_rosen, u0[i], optimizer=optax.lbfgs(), steps=200, gtol=1e-10)
         np.testing.assert_allclose(one.u, res.u[i], rtol=1e-10, atol=1e-12)
         assert int(one.steps) == int(res.steps[i])
+    # reverse-mode gradients give the same iterates as the forward mode "auto" picks at d = 2
+    rev = minimize(_rosen, u0, optimizer=optax.lbfgs(), steps=200, gtol=1e-10, mode="reverse")
+    np.testing.assert_allclose(rev.u, res.u, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="mode"):
+        minimize(_rosen, u0, mode="sideways")
     # the default (Adam, cosine-decaying step) reaches it too, more slowly
     res = minimize(_rosen, jnp.array([0.2, 0.8]), steps=3000, gtol=1e-8)
     np.testing.assert_allclose(res.u, 0.75, atol=1e-5)
