@@ -30,6 +30,9 @@ def test_minimize_many_starts_equals_a_loop_and_finds_the_minimum():
     np.testing.assert_allclose(rev.u, res.u, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="mode"):
         minimize(_rosen, u0, mode="sideways")
+    # minimize is itself jit-able (the unit-cube check is skipped for traced starts)
+    jitted = jax.jit(lambda u: minimize(_rosen, u, optimizer=optax.lbfgs(), steps=200, gtol=1e-10).u)(u0)
+    np.testing.assert_allclose(jitted, res.u, rtol=1e-9, atol=1e-12)
     # the default (Adam, cosine-decaying step) reaches it too, more slowly
     res = minimize(_rosen, jnp.array([0.2, 0.8]), steps=3000, gtol=1e-8)
     np.testing.assert_allclose(res.u, 0.75, atol=1e-5)

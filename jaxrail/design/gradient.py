@@ -165,11 +165,15 @@ def minimize(loss: Callable[[Array], Array], u0: Float[Array, "... d"], *,
     return eqx.filter_jit(run)(u0)
 
 
+def _concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
 def _check_start(u0, owner):
     u0 = jnp.asarray(u0, jnp.result_type(float))
     if u0.ndim not in (1, 2) or u0.shape[-1] < 1:
         raise ValueError(f"{owner}: u0 must be (d,) or (N, d), got shape {u0.shape}")
-    if not bool(jnp.all((u0 >= 0) & (u0 <= 1))):
+    if _concrete(u0) and not bool(jnp.all((u0 >= 0) & (u0 <= 1))):
         raise ValueError(f"{owner}: u0 must lie in the unit cube [0, 1]^d")
     return u0
 
@@ -254,7 +258,7 @@ def pareto_front(objective: Callable[[Array], Array], u0: Float[Array, "K d"], w
         `ParetoFront`; check ``optimization.status`` per point.
     """
     W = jnp.asarray(weights, jnp.result_type(float))
-    if W.ndim != 2 or bool(jnp.any(W < 0)):
+    if W.ndim != 2 or (_concrete(W) and bool(jnp.any(W < 0))):
         raise ValueError(f"pareto_front: weights must be (K, M) and non-negative, got shape {W.shape}")
     u0 = _check_start(u0, "pareto_front")
     K, M = W.shape
