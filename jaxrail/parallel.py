@@ -25,12 +25,24 @@ Multi-host (``jax.distributed.initialize()`` on every process, the same program 
 same inputs on every process): the mesh spans ``jax.devices()`` of all hosts, chunk
 inputs are built with ``jax.make_array_from_callback`` and results gathered with
 ``multihost_utils.process_allgather``, so every process returns the whole population.
+
+Resumable runs: ``checkpoint=directory`` writes every finished chunk to
+``directory/chunk_00000.npz`` … (atomically; process 0 only) beside a manifest that
+fingerprints the run (population size, chunk size, a SHA-256 of the shared and member
+leaves: arrays by content, options by value, functions by name).  Calling again with the same arguments loads the finished chunks and evaluates
+only the missing ones, so a study interrupted after hours resumes where it stopped; a
+directory that holds a different run is refused with an error.  The function itself is
+not fingerprinted: use one directory per study.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import sys
 import time
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import equinox as eqx
@@ -112,9 +124,66 @@ def _to_host(tree):
     return eqx.combine(jax.tree.map(np.asarray, dyn), st)
 
 
+def _fingerprint(*trees) -> str:
+    """SHA-256 of the leaves: arrays by dtype, shape and bytes; functions by qualified name;
+    other leaves (numbers, strings, None-free options) by repr."""
+    h = hashlib.sha256()
+    for tree in trees:
+        for x in jax.tree.leaves(tree):
+            if eqx.is_array(x):
+                a = np.ascontiguousarray(np.asarray(x))
+                h.update(f"{a.dtype.str}{a.shape}".encode())
+                h.update(a.tobytes())
+            elif callable(x):
+                h.update(f"fn:{getattr(x, '__module__', '')}.{getattr(x, '__qualname__', type(x).__name__)}".encode())
+            else:
+                h.update(f"{type(x).__name__}:{x!r}".encode())
+    return h.hexdigest()
+
+
+class _Checkpoint:
+    """Finished chunks of one `population_map` run on disk (see the module docstring)."""
+
+    def __init__(self, directory, manifest: dict, label: str):
+        self.dir = Path(directory)
+        self.writer = jax.process_index() == 0
+        path = self.dir / "manifest.json"
+        if path.exists():
+            old = json.loads(path.read_text())
+            if old != manifest:
+                diff = {k: (old.get(k), v) for k, v in manifest.items() if old.get(k) != v}
+                raise ValueError(f"{label}: checkpoint directory {str(self.dir)!r} holds a different run "
+                                 f"(stored vs now: {diff}); use a new directory or delete this one")
+        elif self.writer:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            self._atomic(path, lambda f: f.write(json.dumps(manifest, indent=1).encode()))
+
+    def _path(self, k: int) -> Path:
+        return self.dir / f"chunk_{k:05d}.npz"
+
+    def _atomic(self, path: Path, write):
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+
+    def load(self, k: int):
+        path = self._path(k)
+        if not path.exists():
+            return None
+        with np.load(path) as z:
+            return [z[f"arr_{i}"] for i in range(len(z.files))]
+
+    def save(self, k: int, out):
+        if self.writer:
+            leaves = jax.tree.leaves(eqx.filter(out, eqx.is_array))
+            self._atomic(self._path(k), lambda f: np.savez(f, *leaves))
+
+
 def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, chunk_size: int | None = None,
                    devices: Sequence | None = None, progress: bool = False, label: str = "population_map",
-                   unit: tuple[str, float] = ("member", 1.0), pad_to_chunk: bool = False) -> Any:
+                   unit: tuple[str, float] = ("member", 1.0), pad_to_chunk: bool = False,
+                   checkpoint: str | os.PathLike | None = None) -> Any:
     """``fn(shared, member)`` for every member, sharded across ``devices`` and in chunks.
 
     Args:
@@ -134,6 +203,9 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
             member, discarded), so that calls with any population size reuse one
             compilation (e.g. an optimiser's generations, then a sensitivity study's
             d·N + 1 designs).
+        checkpoint: a directory: finished chunks are stored there and a repeated call
+            with the same shared/members/chunk size evaluates only the missing chunks
+            (resumable studies; see the module docstring).
 
     Returns:
         ``fn``'s output with a leading axis B, as NumPy arrays on the host.
@@ -146,11 +218,28 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
         raise ValueError(f"{label}: chunk_size must be >= 1, got {chunk_size}")
     chunk = -(-(chunk if pad_to_chunk else min(chunk, n)) // n_dev) * n_dev
     n_chunks = -(-n // chunk)
+    ck = None
+    if checkpoint is not None:
+        ck = _Checkpoint(checkpoint, {"version": 1, "members": n, "chunk_size": chunk, "chunks": n_chunks,
+                                      "fingerprint": _fingerprint(shared, members)}, label)
+    template = None
     results = []
     t_start = time.perf_counter()
     for k in range(n_chunks):
         lo, hi = k * chunk, min((k + 1) * chunk, n)
         part = _slice(members, lo, hi, chunk)
+        stored = None if ck is None else ck.load(k)
+        if stored is not None:
+            if template is None:       # the output's structure (static parts included), by tracing only
+                shape = eqx.filter_eval_shape(lambda m: jax.vmap(lambda x: fn(shared, x))(m), part)
+                is_leaf = lambda x: isinstance(x, jax.ShapeDtypeStruct)  # noqa: E731
+                dyn_t, st_t = eqx.partition(shape, is_leaf)
+                template = (jax.tree.structure(dyn_t), st_t)
+            results.append(eqx.combine(jax.tree.unflatten(template[0], stored), template[1]))
+            if progress:
+                print(f"{label}: chunk {k + 1}/{n_chunks} loaded from {str(checkpoint)!r}", file=sys.stderr,
+                      flush=True)
+            continue
         if n_dev == 1:
             out = _run_vmap(fn, shared, jax.device_put(part, devices[0]))
         else:
@@ -158,6 +247,8 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
             out = run(fn, _to_global(shared, mesh, P()), _to_global(part, mesh, P("batch")))
         out = _to_host(out)
         results.append(jax.tree.map(lambda x, m=hi - lo: x[:m], out))
+        if ck is not None:
+            ck.save(k, results[-1])
         if progress:
             el = time.perf_counter() - t_start
             print(f"{label}: chunk {k + 1}/{n_chunks}, {hi}/{n} members, {el:.1f} s, "

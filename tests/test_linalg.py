@@ -107,7 +107,58 @@ def test_population_map_chunks_and_padding_equal_vmap(monkeypatch):
     assert sizes == [5, 2]
 
 
-def test_critical_speed_batch_equals_analytic_and_vmap():
+def test_population_map_checkpoint_resumes_an_interrupted_run(tmp_path, monkeypatch):
+    """A run interrupted after two of four chunks resumes from its checkpoint: only the
+    missing chunks are evaluated, the result equals the uninterrupted run (an equinox
+    module with a static field round-trips); a different population in the same directory
+    is refused."""
+    import equinox as eqx
+
+    import jaxrail.parallel as par
+
+    class Out(eqx.Module):
+        speed: jax.Array
+        status: jax.Array
+        unit: str = eqx.field(static=True)
+
+    fn = lambda shared, m: {"y": shared["a"] * m["x"] ** 2,  # noqa: E731
+                            "r": Out(speed=m["x"] + 1.0, status=jnp.int32(3) * m["k"], unit="m/s")}
+    members = {"x": jnp.arange(10.0), "k": jnp.arange(10, dtype=jnp.int32)}
+    shared = {"a": jnp.asarray(2.0)}
+    one = jax.devices()[:1]
+    ref = population_map(fn, shared, members, chunk_size=3, devices=one)
+    ck = tmp_path / "study"
+    evaluated = []
+    to_host = par._to_host
+
+    def flaky(tree):
+        evaluated.append(1)
+        if len(evaluated) == 3:
+            raise KeyboardInterrupt("stopped by the user")
+        return to_host(tree)
+
+    monkeypatch.setattr(par, "_to_host", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        population_map(fn, shared, members, chunk_size=3, devices=one, checkpoint=ck)
+    assert sorted(p.name for p in ck.glob("chunk_*.npz")) == ["chunk_00000.npz", "chunk_00001.npz"]
+    evaluated.clear()
+    monkeypatch.setattr(par, "_to_host", lambda t: (evaluated.append(1), to_host(t))[1])
+    out = population_map(fn, shared, members, chunk_size=3, devices=one, checkpoint=ck)
+    assert len(evaluated) == 2                                   # chunks 3 and 4 only
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
+        np.testing.assert_array_equal(a, b)
+        assert a.dtype == b.dtype
+    assert isinstance(out["r"], Out) and out["r"].unit == "m/s"
+    evaluated.clear()
+    again = population_map(fn, shared, members, chunk_size=3, devices=one, checkpoint=ck)
+    assert not evaluated                                         # everything loaded
+    np.testing.assert_array_equal(again["y"], ref["y"])
+    with pytest.raises(ValueError, match="checkpoint directory .* holds a different run"):
+        population_map(fn, shared, {"x": members["x"] + 1.0, "k": members["k"]}, chunk_size=3, devices=one,
+                       checkpoint=ck)
+
+
+def test_critical_speed_batch_equals_analytic_and_vmap(tmp_path):
     bogie = jr.vehicles.restrained_bogie()
     kpsi = jnp.linspace(2e6, 2e7, 5)
     where = lambda m: m.kpsi  # noqa: E731
@@ -119,6 +170,18 @@ def test_critical_speed_batch_equals_analytic_and_vmap():
         assert abs(float(v) - vc) / vc < 1e-9
     with pytest.raises(ValueError, match="where=/values= or stacked_model"):
         st.critical_speed_batch(bogie, bracket=(5.0, 400.0))
+    # resumable: a checkpointed run equals it, a repeated one loads it (and another
+    # threshold is a different run)
+    ck = tmp_path / "cs"
+    r1 = st.critical_speed_batch(bogie, where=where, values=kpsi, bracket=(5.0, 400.0), chunk_size=2, checkpoint=ck)
+    r2 = st.critical_speed_batch(bogie, where=where, values=kpsi, bracket=(5.0, 400.0), chunk_size=2, checkpoint=ck)
+    assert len(list(ck.glob("chunk_*.npz"))) == 3
+    for a, b, c in zip(jax.tree.leaves(r), jax.tree.leaves(r1), jax.tree.leaves(r2)):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+    with pytest.raises(ValueError, match="different run"):
+        st.critical_speed_batch(bogie, where=where, values=kpsi, bracket=(5.0, 400.0), chunk_size=2, checkpoint=ck,
+                                threshold=0.05)
 
 
 def test_two_cpu_devices_batched_eig_and_critical_speed_batch_no_deadlock():

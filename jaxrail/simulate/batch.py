@@ -91,7 +91,7 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
                    values: Any = None, stacked_model: bool = False, track_batched: bool = False,
                    speed_batched: bool = False, x0: Any = None, x0_batched: bool = False,
                    chunk_size: int | None = None, devices: Sequence | None = None, progress: bool = False,
-                   **simulate_kwargs) -> Solution:
+                   checkpoint=None, **simulate_kwargs) -> Solution:
     """Run a population with `simulate`, sharded across devices and in chunks.
 
     Args:
@@ -112,6 +112,8 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
             (large per-device batches fall out of the caches).
         devices: devices to shard over (default ``jax.devices()``).
         progress: print one line per chunk (members done, elapsed, throughput) to stderr.
+        checkpoint: a directory that makes the run resumable (finished chunks stored,
+            only missing ones evaluated on a repeated call; `jaxrail.parallel.population_map`).
         **simulate_kwargs: forwarded to `simulate` (solver, dt, saveat, outputs, ...).
 
     Returns:
@@ -147,4 +149,4 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
         if devs[0].platform == "cpu":
             chunk_size = CPU_MEMBERS_PER_DEVICE * len(devs)
     return population_map(_member, shared, bat, chunk_size=chunk_size, devices=devices, progress=progress,
-                          label="simulate_batch", unit=("member*sim-s", float(t_final)))
+                          label="simulate_batch", unit=("member*sim-s", float(t_final)), checkpoint=checkpoint)

@@ -38,7 +38,7 @@ def _member(shared, member) -> CriticalSpeed:
 
 def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model: bool = False,
                          chunk_size: int | None = 200, devices: Sequence | None = None, progress: bool = False,
-                         **critical_speed_kwargs) -> CriticalSpeed:
+                         checkpoint=None, **critical_speed_kwargs) -> CriticalSpeed:
     """`critical_speed` for every member of a population (each with its own status).
 
     Args:
@@ -51,6 +51,8 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
             count).  Smaller chunks bound memory; larger ones amortise the dispatch.
         devices: devices to shard over (default ``jax.devices()``).
         progress: one line per chunk on stderr.
+        checkpoint: a directory that makes the run resumable (finished chunks stored,
+            only missing ones evaluated on a repeated call; `jaxrail.parallel.population_map`).
         **critical_speed_kwargs: forwarded to `critical_speed` (threshold, bracket, n_sweep,
             states, ...).  ``sparsity`` defaults to ``"auto"``: `jacobian_sparsity` of the
             base model, its random rescalings and the first and last members (one
@@ -96,4 +98,4 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
     if any(isinstance(v, (np.ndarray, jax.Array)) for _, v in shared["kw"]):
         raise ValueError("critical_speed_batch: keyword arguments must be static (numbers, strings, tuples)")
     return population_map(_member, shared, members, chunk_size=chunk_size, devices=devices, progress=progress,
-                          label="critical_speed_batch", unit=("critical speeds", 1.0))
+                          label="critical_speed_batch", unit=("critical speeds", 1.0), checkpoint=checkpoint)
