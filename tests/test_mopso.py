@@ -77,6 +77,26 @@ def test_mopso_finds_the_analytic_zdt1_front():
     np.testing.assert_array_equal(res.x, res2.x)
 
 
+def _dtlz2(u, M=3):
+    g = jnp.sum((u[:, M - 1:] - 0.5) ** 2, axis=1)
+    t = u[:, :M - 1] * jnp.pi / 2
+    return (1 + g)[:, None] * jnp.stack([jnp.cos(t[:, 0]) * jnp.cos(t[:, 1]), jnp.cos(t[:, 0]) * jnp.sin(t[:, 1]),
+                                         jnp.sin(t[:, 0])], 1)
+
+
+def test_mopso_three_objectives_dtlz2_keeps_its_spread():
+    """DTLZ2 (Deb, Thiele, Laumanns & Zitzler 2002), M = 3, d = 5: the front is the unit
+    sphere's octant, hypervolume 1.1³ − π/6 = 0.807 for reference (1.1, 1.1, 1.1) (a finite
+    set reaches less).  Regression: removing at random among one-member grid cubes let the
+    archive contract to the octant's centre (hypervolume 0.19 after 100 iterations)."""
+    res = mopso(_dtlz2, 5, key=jax.random.key(0), population=100, iterations=100)
+    F = res.pareto_objectives
+    assert len(F) == 100
+    assert np.mean(np.abs(np.linalg.norm(F, axis=1) - 1.0)) < 0.01          # on the sphere
+    assert np.all(F.max(axis=0) > 0.95)                                      # the three corners
+    assert hypervolume(F, [1.1, 1.1, 1.1]) > 0.65                            # measured 0.707
+
+
 def test_mopso_archive_capacity_and_failed_particles():
     """An overfull archive is cut to its capacity; particles failing (NaN) in a region of
     the space never enter it and the run finishes."""

@@ -30,7 +30,10 @@ The personal best is replaced when the new position dominates it, kept when it d
 the new position, and otherwise replaced with probability 1/2.  The archive (capacity
 ``archive``) receives every feasible non-dominated position not dominated by a member;
 dominated members leave; objective-space duplicates are kept once; an overfull archive
-loses members from its most crowded hypercubes first.
+loses members from its most crowded hypercubes first and, among equally crowded cubes,
+those of smallest crowding distance (Deb et al. 2002; computed once per update): with three
+or more objectives most cubes hold a single member, and removing at random there let the
+archive contract away from the extremes (measured on DTLZ2, see docs/design.md).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from jaxrail.design.nsga2 import ParetoResult, _evaluate, crowding_distance, dominates
+from jaxrail.design.nsga2 import _UNRANKED, ParetoResult, _evaluate, crowding_distance, dominates
 from jaxrail.design.space import latin_hypercube
 
 __all__ = ["mopso", "grid_cells"]
@@ -91,7 +94,12 @@ def _update_archive(key, AX, AF, Amask, X, F, feasible, divisions):
     earlier = jnp.tril(jnp.ones((n, n), bool), -1)             # earlier[i, j] = j < i
     keep = keep & ~jnp.any(same & earlier, axis=1)
     cube, count = grid_cells(CF, keep, divisions)
-    tiebreak = jax.random.uniform(key, (n,), CF.dtype)
+    # among equally crowded cubes (with M >= 3 objectives most cubes hold one member) remove
+    # the member of smallest crowding distance first, so the extremes (distance +inf) stay
+    # and the archive keeps its spread; then at random
+    crowd = crowding_distance(CF, jnp.where(keep, 0, _UNRANKED).astype(jnp.int32))
+    sparse = jnp.where(jnp.isinf(crowd), 1.0, crowd / (1.0 + crowd))          # in [0, 1]
+    tiebreak = 0.99 * (1.0 - sparse) + 0.01 * jax.random.uniform(key, (n,), CF.dtype)
 
     def cond(c):
         keep, _ = c
