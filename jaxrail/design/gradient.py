@@ -97,16 +97,17 @@ def _minimize_one(loss, u0, optimizer, steps, gtol, ftol, patience, mode="auto")
     f0, g0 = vg(u0)
     bad0 = ~(jnp.isfinite(f0) & jnp.all(jnp.isfinite(g0)))
     conv0 = ~bad0 & (_projected_gradient_norm(u0, g0) < gtol)
-    state0 = dict(u=u0, g=g0, opt=optimizer.init(u0), best_u=u0, best_f=f0, best_g=g0, since=jnp.int32(0),
+    state0 = dict(u=u0, f=f0, g=g0, opt=optimizer.init(u0), best_u=u0, best_f=f0, best_g=g0, since=jnp.int32(0),
                   k=jnp.int32(0),
-                  status=jnp.where(bad0, OPT_NONFINITE, jnp.where(conv0, OPT_CONVERGED, OPT_MAX_STEPS)).astype(jnp.int32),
+                  status=jnp.where(bad0, OPT_NONFINITE,
+                                   jnp.where(conv0, OPT_CONVERGED, OPT_MAX_STEPS)).astype(jnp.int32),
                   done=bad0 | conv0)
     clipped = lambda v: loss(jnp.clip(v, 0.0, 1.0))                           # noqa: E731
 
     def step(s, _):
         # value/grad/value_fn serve optax's line-search methods (e.g. optax.lbfgs()); the
         # line search sees the loss of the projected point
-        upd, opt = optimizer.update(s["g"], s["opt"], s["u"], value=loss(s["u"]), grad=s["g"], value_fn=clipped)
+        upd, opt = optimizer.update(s["g"], s["opt"], s["u"], value=s["f"], grad=s["g"], value_fn=clipped)
         u = jnp.clip(optax.apply_updates(s["u"], upd), 0.0, 1.0)
         f, g = vg(u)
         finite = jnp.isfinite(f) & jnp.all(jnp.isfinite(g))
@@ -120,7 +121,7 @@ def _minimize_one(loss, u0, optimizer, steps, gtol, ftol, patience, mode="auto")
         status = jnp.where(live & ~finite, OPT_NONFINITE,
                            jnp.where(conv, OPT_CONVERGED, jnp.where(stall, OPT_STALLED, s["status"])))
         pick = lambda a, b: jnp.where(better, a, b)                           # noqa: E731
-        new = dict(u=jnp.where(take, u, s["u"]), g=jnp.where(take, g, s["g"]),
+        new = dict(u=jnp.where(take, u, s["u"]), f=jnp.where(take, f, s["f"]), g=jnp.where(take, g, s["g"]),
                    opt=jax.tree.map(lambda a, b: jnp.where(take, a, b), opt, s["opt"]),
                    best_u=pick(u, s["best_u"]), best_f=pick(f, s["best_f"]), best_g=pick(g, s["best_g"]),
                    since=jnp.where(take, since, s["since"]), k=s["k"] + live.astype(jnp.int32), status=status,
@@ -128,8 +129,8 @@ def _minimize_one(loss, u0, optimizer, steps, gtol, ftol, patience, mode="auto")
         return new, new["best_f"]
 
     s, hist = jax.lax.scan(step, state0, None, length=steps)
-    return OptimizeResult(u=s["best_u"], loss=s["best_f"], gradient_norm=_projected_gradient_norm(s["best_u"], s["best_g"]),
-                          steps=s["k"], status=s["status"], history=hist)
+    return OptimizeResult(u=s["best_u"], loss=s["best_f"], steps=s["k"], status=s["status"], history=hist,
+                          gradient_norm=_projected_gradient_norm(s["best_u"], s["best_g"]))
 
 
 def minimize(loss: Callable[[Array], Array], u0: Float[Array, "... d"], *,
@@ -142,8 +143,8 @@ def minimize(loss: Callable[[Array], Array], u0: Float[Array, "... d"], *,
         loss: u (d,) → scalar; pure JAX (e.g. a study of ``space.apply(model, u)``).
         u0: starting design(s) in [0, 1]ᵈ.
         optimizer: an optax transformation (default: Adam with a cosine-decaying step,
-            from 2 % of each parameter's range to 0.02 % at ``steps``); line-search methods such as ``optax.lbfgs()``
-            work too (they receive the loss as ``value_fn``).
+            from 2 % of each parameter's range to 0.02 % at ``steps``); line-search methods
+            such as ``optax.lbfgs()`` work too (they receive the loss as ``value_fn``).
         steps: maximum steps (the scan length).
         gtol: stop when the projected-gradient norm is below it.
         ftol, patience: stop when the best loss has not improved by ftol (relative) in
