@@ -119,7 +119,7 @@ def test_mopso_errors_name_the_argument():
         mopso(_zdt1, 3, key=jax.random.key(0), population=1)
     with pytest.raises(ValueError, match="mutation"):
         mopso(_zdt1, 3, key=jax.random.key(0), mutation=2.0)
-    with pytest.raises(ValueError, match="objective must return"):
+    with pytest.raises(ValueError, match="mopso: objective must return"):
         mopso(lambda u: jnp.zeros((3, 2)), 3, key=jax.random.key(0), population=8, iterations=1)
     with pytest.raises(ValueError, match="grid"):
         mopso(lambda u: jnp.zeros((u.shape[0], 8)), 3, key=jax.random.key(0), population=8, iterations=1,

@@ -43,6 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxrail.design.sensitivity import _quadrature
+
 __all__ = ["rbf_hdmr", "HDMRSurrogate", "HDMRResult"]
 
 _N_QUAD = 32
@@ -179,9 +181,9 @@ def _fit(u, y, weights, *, K, K2, width, pairs):
 
 def _anova(sur: HDMRSurrogate, d: int):
     """Exact ANOVA variances of f̂ under u ~ U(0, 1)ᵈ: (mean, D_i (d,), D_ij (d, d))."""
-    x, wq = np.polynomial.legendre.leggauss(_N_QUAD)
-    x = jnp.asarray(0.5 * (x + 1.0), sur.first.dtype)
-    wq = jnp.asarray(0.5 * wq, sur.first.dtype)
+    x, wq = _quadrature("uniform", _N_QUAD, None)
+    x = jnp.asarray(x, sur.first.dtype)
+    wq = jnp.asarray(wq, sur.first.dtype)
     G1 = _gauss(x, sur.centres, sur.sigma)                             # (Q, K)
     f1 = G1 @ sur.first.T                                              # (Q, d): fᵢ at the nodes
     m1 = wq @ f1                                                       # (d,)

@@ -46,15 +46,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from jaxrail.design.nsga2 import _UNRANKED, ParetoResult, _evaluate, crowding_distance, dominates
-from jaxrail.design.space import latin_hypercube
+from jaxrail.design.nsga2 import (_UNRANKED, ParetoResult, _evaluate, _initial_population, _pairwise_dominates,
+                                  crowding_distance, dominates)
 
 __all__ = ["mopso", "grid_cells"]
-
-
-def _pairwise_dominates(Fa, Fb):
-    """D[i, j] = Fa[i] ≺ Fb[j]."""
-    return jax.vmap(jax.vmap(dominates, (None, 0)), (0, None))(Fa, Fb)
 
 
 def grid_cells(F: Float[Array, "N M"], valid: Bool[Array, " N"], divisions: int) -> tuple[Int[Array, " N"], Int[Array, " N"]]:
@@ -203,15 +198,8 @@ def mopso(objective: Callable[[Array], Array], dimension: int, *, key, populatio
         raise ValueError(f"mopso: inertia, c_personal and c_global must be >= 0, got {inertia}, {c_personal}, "
                          f"{c_global}")
     key, k0 = jax.random.split(key)
-    if initial is None:
-        X = latin_hypercube(k0, N, d)
-    else:
-        X = jnp.asarray(initial, dtype=jnp.result_type(float))
-        if X.shape != (N, d):
-            raise ValueError(f"mopso: initial must have shape ({N}, {d}), got {X.shape}")
-        if not bool(jnp.all((X >= 0) & (X <= 1))):
-            raise ValueError("mopso: initial must lie in the unit cube [0, 1]^d")
-    F = _evaluate(objective, np.asarray(X))
+    X = jnp.asarray(_initial_population(k0, initial, N, d, "mopso"), jnp.result_type(float))
+    F = _evaluate(objective, np.asarray(X), owner="mopso")
     M = F.shape[1]
     if float(grid) ** M >= 2 ** 31:
         raise ValueError(f"mopso: grid^M = {grid}^{M} overflows int32; use fewer grid divisions")
@@ -244,7 +232,7 @@ def mopso(objective: Callable[[Array], Array], dimension: int, *, key, populatio
         X, V = _move(km, X, V, P, AX, AF, Amask, jnp.asarray(g, X.dtype), iterations=G, divisions=int(grid),
                      inertia=float(inertia), c_personal=float(c_personal), c_global=float(c_global),
                      mutation=float(mutation))
-        F = _evaluate(objective, np.asarray(X), M)
+        F = _evaluate(objective, np.asarray(X), M, owner="mopso")
         evals += N
         feas = np.all(np.isfinite(F), axis=1)
         Fj, feasj = jnp.asarray(np.where(feas[:, None], F, 0.0)), jnp.asarray(feas)

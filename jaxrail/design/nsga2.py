@@ -45,10 +45,15 @@ def dominates(fa: Float[Array, " M"], fb: Float[Array, " M"]) -> Bool[Array, ""]
     return jnp.all(fa <= fb) & jnp.any(fa < fb)
 
 
+def _pairwise_dominates(Fa, Fb):
+    """D[i, j] = Fa[i] ≺ Fb[j]."""
+    return jax.vmap(jax.vmap(dominates, (None, 0)), (0, None))(Fa, Fb)
+
+
 def _domination_matrix(F, feasible):
     """D[i, j] = member i dominates member j (constraint-domination for infeasible ones)."""
     Fs = jnp.where(feasible[:, None], F, 0.0)
-    pareto = jax.vmap(jax.vmap(dominates, (None, 0)), (0, None))(Fs, Fs)
+    pareto = _pairwise_dominates(Fs, Fs)
     fi, fj = feasible[:, None], feasible[None, :]
     return (pareto & fi & fj) | (fi & ~fj)
 
@@ -242,16 +247,28 @@ def _survive(X, F, n_keep):
     return tuple(np.asarray(a) for a in out)
 
 
-def _evaluate(objective, X, M=None):
+def _evaluate(objective, X, M=None, owner="nsga2"):
     F = np.asarray(objective(jnp.asarray(X)), dtype=float)
     if F.ndim == 1:
         F = F[:, None]
     if F.ndim != 2 or F.shape[0] != X.shape[0]:
-        raise ValueError(f"nsga2: objective must return shape (N, M) = ({X.shape[0]}, M) for u of shape "
+        raise ValueError(f"{owner}: objective must return shape (N, M) = ({X.shape[0]}, M) for u of shape "
                          f"{X.shape}, got {F.shape}")
     if M is not None and F.shape[1] != M:
-        raise ValueError(f"nsga2: objective returned {F.shape[1]} objectives, first call returned {M}")
+        raise ValueError(f"{owner}: objective returned {F.shape[1]} objectives, first call returned {M}")
     return F
+
+
+def _initial_population(key, initial, N, d, owner):
+    """The starting population (N, d): a Latin hypercube, or ``initial`` checked."""
+    if initial is None:
+        return np.asarray(latin_hypercube(key, N, d))
+    X = np.asarray(initial, dtype=float)
+    if X.shape != (N, d):
+        raise ValueError(f"{owner}: initial must have shape ({N}, {d}), got {X.shape}")
+    if not np.all((X >= 0) & (X <= 1)):
+        raise ValueError(f"{owner}: initial must lie in the unit cube [0, 1]^d")
+    return X
 
 
 def nsga2(objective: Callable[[Array], Array], dimension: int, *, key, population: int = 100,
@@ -289,14 +306,7 @@ def nsga2(objective: Callable[[Array], Array], dimension: int, *, key, populatio
     if mutation is not None and not 0.0 <= mutation <= 1.0:
         raise ValueError(f"nsga2: mutation probability must be in [0, 1], got {mutation}")
     key, k0 = jax.random.split(key)
-    if initial is None:
-        X = np.asarray(latin_hypercube(k0, N, d))
-    else:
-        X = np.asarray(initial, dtype=float)
-        if X.shape != (N, d):
-            raise ValueError(f"nsga2: initial must have shape ({N}, {d}), got {X.shape}")
-        if not np.all((X >= 0) & (X <= 1)):
-            raise ValueError("nsga2: initial must lie in the unit cube [0, 1]^d")
+    X = _initial_population(k0, initial, N, d, "nsga2")
     F = _evaluate(objective, X)
     M = F.shape[1]
     evals = N
