@@ -230,6 +230,26 @@ def test_fixed_step_default_vs_tight_adaptive_on_irregular_track():
         assert np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)) < 0.01
 
 
+def test_simulate_batch_pad_to_chunk_reuses_one_compilation():
+    """Populations of 3 and 5 padded to one chunk of 6: the same numbers as the unpadded
+    run, the padding discarded, and the second size compiles nothing new."""
+    m = jr.vehicle.single_wheelset()
+    x0 = jnp.array([0.003, 0.0, 0.0, 0.0])
+    where = lambda m: m.ky  # noqa: E731
+    kw = dict(x0=x0, where=where, outputs=None, devices=jax.devices()[:1])
+    ky5 = jnp.linspace(0.5e6, 1.5e6, 5)
+    plain = simulate_batch(m, None, 50.0, 0.5, values=ky5[:3], **kw)
+    padded = simulate_batch(m, None, 50.0, 0.5, values=ky5[:3], chunk_size=6, pad_to_chunk=True, **kw)
+    assert padded.ys.shape == plain.ys.shape == (3, 101, 4)
+    np.testing.assert_array_equal(padded.status, plain.status)
+    np.testing.assert_allclose(padded.ys, plain.ys, rtol=0, atol=1e-15)
+    from jax._src import test_util as jtu  # compile counter
+    with jtu.count_jit_and_pmap_lowerings() as count:
+        five = simulate_batch(m, None, 50.0, 0.5, values=ky5, chunk_size=6, pad_to_chunk=True, **kw)
+    assert five.ys.shape[0] == 5 and count() == 0
+    np.testing.assert_allclose(five.ys[:3], plain.ys, rtol=0, atol=1e-15)
+
+
 def test_simulate_batch_default_chunks_on_cpu(monkeypatch, hunting_model):
     # the measured CPU default: CPU_MEMBERS_PER_DEVICE members per device and chunk;
     # explicit chunk_size wins, and other platforms keep the whole population in one chunk

@@ -90,8 +90,8 @@ CPU_MEMBERS_PER_DEVICE = 128
 def simulate_batch(model, track=None, speed: Any = None, t_final: float | None = None, *, where=None,
                    values: Any = None, stacked_model: bool = False, track_batched: bool = False,
                    speed_batched: bool = False, x0: Any = None, x0_batched: bool = False,
-                   chunk_size: int | None = None, devices: Sequence | None = None, progress: bool = False,
-                   checkpoint=None, **simulate_kwargs) -> Solution:
+                   chunk_size: int | None = None, pad_to_chunk: bool = False, devices: Sequence | None = None,
+                   progress: bool = False, checkpoint=None, **simulate_kwargs) -> Solution:
     """Run a population with `simulate`, sharded across devices and in chunks.
 
     Args:
@@ -110,6 +110,9 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
             population.  Measured on 2 CPU devices (full high-speed car, 1024 members):
             61 design·sim-s/s with 128 per device against 53 with 64 and 48 unchunked
             (large per-device batches fall out of the caches).
+        pad_to_chunk: pad a population smaller than ``chunk_size`` up to it (copies of the
+            last member, discarded), so that calls with different population sizes (an
+            optimiser's iterations, a final check of its archive) reuse one compilation.
         devices: devices to shard over (default ``jax.devices()``).
         progress: print one line per chunk (members done, elapsed, throughput) to stderr.
         checkpoint: a directory that makes the run resumable (finished chunks stored,
@@ -149,4 +152,5 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
         if devs[0].platform == "cpu":
             chunk_size = CPU_MEMBERS_PER_DEVICE * len(devs)
     return population_map(_member, shared, bat, chunk_size=chunk_size, devices=devices, progress=progress,
-                          label="simulate_batch", unit=("member*sim-s", float(t_final)), checkpoint=checkpoint)
+                          label="simulate_batch", unit=("member*sim-s", float(t_final)), pad_to_chunk=pad_to_chunk,
+                          checkpoint=checkpoint)

@@ -37,8 +37,8 @@ def _member(shared, member) -> CriticalSpeed:
 
 
 def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model: bool = False,
-                         chunk_size: int | None = 200, devices: Sequence | None = None, progress: bool = False,
-                         checkpoint=None, **critical_speed_kwargs) -> CriticalSpeed:
+                         chunk_size: int | None = 200, pad_to_chunk: bool = False, devices: Sequence | None = None,
+                         progress: bool = False, checkpoint=None, **critical_speed_kwargs) -> CriticalSpeed:
     """`critical_speed` for every member of a population (each with its own status).
 
     Args:
@@ -49,6 +49,8 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
             ``where`` object to reuse the compilation.
         chunk_size: members per chunk (default 200; rounded up to a multiple of the device
             count).  Smaller chunks bound memory; larger ones amortise the dispatch.
+        pad_to_chunk: pad a smaller population up to ``chunk_size`` (one compilation for
+            populations of any size; `jaxrail.parallel.population_map`).
         devices: devices to shard over (default ``jax.devices()``).
         progress: one line per chunk on stderr.
         checkpoint: a directory that makes the run resumable (finished chunks stored,
@@ -98,4 +100,5 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
     if any(isinstance(v, (np.ndarray, jax.Array)) for _, v in shared["kw"]):
         raise ValueError("critical_speed_batch: keyword arguments must be static (numbers, strings, tuples)")
     return population_map(_member, shared, members, chunk_size=chunk_size, devices=devices, progress=progress,
-                          label="critical_speed_batch", unit=("critical speeds", 1.0), checkpoint=checkpoint)
+                          label="critical_speed_batch", unit=("critical speeds", 1.0), pad_to_chunk=pad_to_chunk,
+                          checkpoint=checkpoint)
