@@ -154,6 +154,10 @@ def hollow_wear_index(y: ArrayLike, wear: ArrayLike, *, window: float = HWI_WIND
         window: window width on the wheel [m] (0.5 mm).
         y_range: wheel coordinate range split into windows (static).
         q: percentiles [%] of the percentage filter / bandwidth.
+
+    A record whose contact position never moves (e.g. a `ContactTable.from_conicity`
+    table, whose contact stays on the tape circle) has bandwidth 0 and HWI = inf: the
+    index is undefined there, and an optimiser treats the design as infeasible.
     """
     y, wear = _inputs(y, wear)
     lo, nb = _grid(window, y_range)
