@@ -24,7 +24,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 
 def natural_second_derivatives(x: Float[Array, " n"], y: Float[Array, " n"]) -> Float[Array, " n"]:
@@ -42,6 +42,71 @@ def natural_second_derivatives(x: Float[Array, " n"], y: Float[Array, " n"]) -> 
         interior = jax.lax.linalg.tridiagonal_solve(lower, diag, upper, rhs[:, None])[:, 0]
     zero = jnp.zeros((1,), x.dtype)
     return jnp.concatenate([zero, interior, zero])
+
+
+
+def stepped_second_derivatives(x: Float[Array, " n"], y: Float[Array, " n"],
+                               steps: Bool[Array, " n-1"]) -> Float[Array, "2 n"]:
+    """One-sided knot second derivatives of a C1 cubic that steps across marked intervals.
+
+    Where a tabulated quantity is discontinuous (a contact-point jump between two nodes),
+    a natural spline through the nodes rings: it overshoots on both sides and reverses
+    its slope one or two intervals away (on S1002/UIC60 1:40 a negative conicity at
+    y = 0).  This interpolant avoids that:
+
+    * the knots are split into segments at every marked interval ``steps[i]`` (between
+      x[i] and x[i+1]); each segment gets its own natural cubic spline (second
+      derivative 0 at its ends), by the tridiagonal system of `natural_second_derivatives`
+      with identity rows at the segment ends (one solve for all segments);
+    * a marked interval is the cubic Hermite through (x[i], y[i]) and (x[i+1], y[i+1])
+      with the end slopes of the neighbouring segments (Fritsch & Carlson's harmonic
+      mean of the two secants at a node between two marked intervals, 0 at a grid end),
+      so the whole curve is C1.  For a real step (end slopes well below three times the
+      step's secant slope) that Hermite is monotone (Fritsch & Carlson 1980, SIAM J.
+      Numer. Anal. 17:238): no overshoot.
+
+    Returns ``m`` of shape (2, n): ``m[0, i]`` is the second derivative at x[i] of the
+    piece on [x[i], x[i+1]], ``m[1, i]`` that of the piece on [x[i-1], x[i]] (equal away
+    from marked intervals).  The piece on [x[i], x[i+1]] is the cubic with the end values
+    y[i], y[i+1] and end second derivatives m[0, i], m[1, i+1]: evaluate it as a spline.
+    With no interval marked this is the natural spline (``m[0] = m[1]`` =
+    `natural_second_derivatives`, to rounding).
+    """
+    n = x.shape[0]
+    h = jnp.diff(x)
+    s = jnp.diff(y) / h
+    steps = jnp.asarray(steps, bool)
+    false = jnp.zeros((1,), bool)
+    left_step = jnp.concatenate([jnp.ones((1,), bool), steps])     # interval i-1 marked (or i = 0)
+    right_step = jnp.concatenate([steps, jnp.ones((1,), bool)])    # interval i marked (or i = n-1)
+    end = left_step | right_step
+    zero1 = jnp.zeros((1,), x.dtype)
+    hl = jnp.concatenate([zero1, h])           # h[i-1]
+    hr = jnp.concatenate([h, zero1])           # h[i]
+    sl = jnp.concatenate([zero1, s])
+    sr = jnp.concatenate([s, zero1])
+    diag = jnp.where(end, 1.0, 2.0 * (hl + hr))
+    lower = jnp.where(end, 0.0, hl)
+    upper = jnp.where(end, 0.0, hr)
+    rhs = jnp.where(end, 0.0, 6.0 * (sr - sl))
+    m = jax.lax.linalg.tridiagonal_solve(lower, diag, upper, rhs[:, None])[:, 0]
+    # node slopes: from the smooth piece on the left, else on the right, else the harmonic
+    # mean of the two secants (a node between two steps), 0 at a grid end between steps
+    m_prev = jnp.concatenate([zero1, m[:-1]])
+    m_next = jnp.concatenate([m[1:], zero1])
+    d_from_left = sl + hl * (2.0 * m + m_prev) / 6.0
+    d_from_right = sr - hr * (2.0 * m + m_next) / 6.0
+    inner = jnp.concatenate([false, jnp.ones((n - 2,), bool), false])
+    same_sign = inner & (sl * sr > 0)
+    harmonic = jnp.where(same_sign, 2.0 * sl * sr / jnp.where(same_sign, sl + sr, 1.0), 0.0)
+    d = jnp.where(~left_step, d_from_left, jnp.where(~right_step, d_from_right, harmonic))
+    # Hermite pieces on the marked intervals, as end second derivatives
+    d0, d1 = d[:-1], d[1:]
+    m_start = jnp.where(steps, (6.0 * s - 4.0 * d0 - 2.0 * d1) / h, m[:-1])
+    m_end = jnp.where(steps, (-6.0 * s + 2.0 * d0 + 4.0 * d1) / h, m[1:])
+    m_plus = jnp.concatenate([m_start, m[-1:]])
+    m_minus = jnp.concatenate([m[:1], m_end])
+    return jnp.stack([m_plus, m_minus])
 
 
 class CubicSpline(eqx.Module):

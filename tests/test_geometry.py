@@ -193,6 +193,76 @@ def test_contact_table_interpolation_and_derivative(s1002_uic60):
     np.testing.assert_allclose(d2(node - 1e-9), d2(node + 1e-9), rtol=1e-4, atol=1e-6)
 
 
+
+def test_contact_table_steps_across_jumps_without_ringing(s1002_uic60):
+    """At the S1002/UIC60 contact-point jumps (y = ±0.1...0.2 mm) the table steps by a
+    monotone C1 cubic; a natural spline through the same nodes rings and reverses the
+    slope of Δr at y = 0 (a negative local conicity: the centred wheelset of the old
+    table had a real eigenvalue of +57 1/s at 300 km/h)."""
+    from jaxrail._spline import natural_second_derivatives
+    from jaxrail.contact.table import _evaluate_uniform
+
+    t = s1002_uic60
+    steps = np.asarray(t.jump_left | t.jump_right)[:-1]
+    yj = np.asarray(t.y)[:-1][steps]
+    assert np.any(np.abs(yj) < 0.5e-3)               # the centre jumps are flagged
+    # Δr increases monotonically on a fine grid through the centre jumps (and the nodes)
+    yf = jnp.linspace(-3e-3, 3e-3, 6001)
+    dr = np.asarray(t.at(yf).delta_r)
+    assert np.all(np.diff(dr) > 0)
+    np.testing.assert_allclose(t.at(t.y).delta_r, t.delta_r, atol=1e-15)
+    # the old natural spline through the same nodes is not monotone there
+    m_nat = natural_second_derivatives(t.y, t.delta_r)
+    dr_nat = np.asarray(_evaluate_uniform(t.y, t.delta_r[None], jnp.stack([m_nat, m_nat])[None], yf)[0])
+    assert np.min(np.diff(dr_nat)) < 0
+    # C1 at both ends of every step interval: the one-sided derivatives (linear
+    # extrapolation to the node from e and 2e, e = 1 nm) agree
+    ddr = jax.vmap(jax.grad(lambda y: t.at(y).delta_r))
+    i = np.flatnonzero(steps)
+    for node in np.concatenate([np.asarray(t.y)[i], np.asarray(t.y)[i + 1]]):
+        l1, l2, r1, r2 = ddr(node + jnp.array([-1e-9, -2e-9, 1e-9, 2e-9]))
+        np.testing.assert_allclose(2 * l1 - l2, 2 * r1 - r2, rtol=1e-6)
+    # between the centre jumps the table is the natural spline of that segment's nodes
+    # alone, with a positive slope (conicity) at y = 0
+    from jaxrail._spline import CubicSpline
+
+    yl = np.asarray(t.y)[:-1]
+    lo, hi = np.flatnonzero(steps & (yl < 0))[-1] + 1, np.flatnonzero(steps & (yl >= 0))[0]
+    seg = CubicSpline.fit(t.y[lo:hi + 1], t.delta_r[lo:hi + 1])
+    yc = jnp.linspace(float(t.y[lo]), float(t.y[hi]), 41)
+    np.testing.assert_allclose(t.at(yc).delta_r, seg(yc), rtol=0, atol=1e-15)
+    slope0 = float(jax.grad(lambda y: t.at(y).delta_r)(0.0))
+    np.testing.assert_allclose(slope0, float(seg.derivative(0.0)), rtol=1e-12)
+    assert 0.1 < slope0 / 2 < 0.3          # local conicity at the centre (natural spline: < 0)
+
+
+def test_stepped_spline_reduces_to_natural_and_steps_monotonically():
+    from jaxrail._spline import natural_second_derivatives, stepped_second_derivatives
+    from jaxrail.contact.table import _evaluate_uniform
+
+    x = jnp.linspace(0.0, 1.0, 21)
+    y = jnp.sin(3.0 * x) + 0.3 * x ** 2
+    m = stepped_second_derivatives(x, y, jnp.zeros(20, bool))
+    np.testing.assert_allclose(m[0], natural_second_derivatives(x, y), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(m[1], m[0], rtol=0, atol=0)
+    # a step of 1 between x[10] and x[11] on a gentle slope; two adjacent steps as well
+    for marked in ([10], [10, 11]):
+        ys = 0.05 * x + jnp.where(jnp.arange(21) > marked[-1], 1.0, 0.0)
+        steps = jnp.zeros(20, bool).at[jnp.array(marked)].set(True)
+        ms = stepped_second_derivatives(x, ys, steps)
+        xf = jnp.linspace(0.0, 1.0, 4001)
+        f = lambda q: _evaluate_uniform(x, ys[None], ms[None], q)[0]  # noqa: E731
+        v = np.asarray(f(xf))
+        assert np.all(np.diff(v) > 0)                                   # monotone, no ringing
+        np.testing.assert_allclose(f(x), ys, atol=1e-14)                # interpolates
+        np.testing.assert_allclose(v[xf <= x[marked[0]]], 0.05 * np.asarray(xf[xf <= x[marked[0]]]),
+                                   atol=1e-12)                          # linear data stay exact
+        g = jax.vmap(jax.grad(f))
+        for k in (marked[0], marked[-1] + 1):                           # C1 at the step ends
+            l1, l2, r1, r2 = g(x[k] + jnp.array([-1e-7, -2e-7, 1e-7, 2e-7]))
+            np.testing.assert_allclose(2 * l1 - l2, 2 * r1 - r2, rtol=1e-6)
+
+
 def test_from_conicity_linear_table():
     t = ContactTable.from_conicity(0.18, r0=0.46, e0=0.75)
     y = jnp.array([-0.004, 0.001, 0.0035])

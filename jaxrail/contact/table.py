@@ -4,8 +4,14 @@ wheelset lateral shift y — what the vehicle model consumes.
 A table holds arrays on a uniform y grid (SI units) and evaluates them between
 the nodes with natural cubic splines (C2 in y, linear beyond the grid ends),
 so ``table.at(y)`` is differentiable in y (and in the table's arrays) under
-``jax.grad``/``jax.jacfwd``.  Spline second derivatives are precomputed at
-construction (one tridiagonal solve per field), so ``at`` costs O(1).
+``jax.grad``/``jax.jacfwd``.  Across a node interval flagged as a contact-point
+jump (``jump_left | jump_right``) the fields step by a monotone cubic Hermite
+instead, and the splines on either side end naturally there: the table is C1
+at those nodes and does not ring (a natural spline through the S1002/UIC60
+jumps at y = ±0.18 mm reversed the slope of Δr at y = 0; see
+`jaxrail._spline.stepped_second_derivatives`).  The one-sided second
+derivatives are precomputed at construction (one tridiagonal solve per
+field), so ``at`` costs O(1).
 
 Sign conventions (see docs/conventions.md and docs/contact_geometry.md):
 
@@ -40,7 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from jaxrail._spline import natural_second_derivatives
+from jaxrail._spline import stepped_second_derivatives
 
 #: Fields interpolated by `ContactTable.at` (all float arrays on the y grid).
 INTERPOLATED_FIELDS = (
@@ -115,7 +121,7 @@ class ContactTable(eqx.Module):
     converged: Bool[Array, " n"]
     r0_left: Float[Array, ""]
     r0_right: Float[Array, ""]
-    spline_m: Float[Array, "k n"]
+    spline_m: Float[Array, "k 2 n"]
     name: str = eqx.field(static=True, default="contact table")
 
     def __check_init__(self):
@@ -149,8 +155,10 @@ class ContactTable(eqx.Module):
             if k in INTERPOLATED_FIELDS and _concrete(v) and not np.all(np.isfinite(np.asarray(v))):
                 raise ValueError(f"ContactTable.{k} contains non-finite values")
         false = jnp.zeros(y.shape, bool)
+        jump_left = jnp.asarray(fields.get("jump_left", false), bool)
+        jump_right = jnp.asarray(fields.get("jump_right", false), bool)
         stacked = jnp.stack([arr[k] for k in INTERPOLATED_FIELDS])
-        m = _second_derivatives(y, stacked)
+        m = _second_derivatives(y, stacked, (jump_left | jump_right)[..., :-1])
         r0_left = jnp.asarray(r0_left, dtype=y.dtype)
         r0_right = r0_left if r0_right is None else jnp.asarray(r0_right, dtype=y.dtype)
         return cls(
@@ -159,8 +167,7 @@ class ContactTable(eqx.Module):
             gap2_right=arr.get("gap2_right", jnp.full(y.shape, jnp.inf, y.dtype)),
             two_point_left=jnp.asarray(fields.get("two_point_left", false), bool),
             two_point_right=jnp.asarray(fields.get("two_point_right", false), bool),
-            jump_left=jnp.asarray(fields.get("jump_left", false), bool),
-            jump_right=jnp.asarray(fields.get("jump_right", false), bool),
+            jump_left=jump_left, jump_right=jump_right,
             converged=jnp.asarray(fields.get("converged", jnp.ones(y.shape, bool)), bool),
             r0_left=r0_left, r0_right=r0_right, spline_m=m, name=name,
         )
@@ -271,7 +278,8 @@ class ContactTable(eqx.Module):
         return jnp.any(self.two_point_left) | jnp.any(self.two_point_right)
 
     def at(self, y: ArrayLike) -> ContactPoint:
-        """All interpolated quantities at lateral shift(s) ``y`` [m] (C2 cubic spline).
+        """All interpolated quantities at lateral shift(s) ``y`` [m] (cubic spline; C1 at
+        the ends of the jump intervals, C2 elsewhere).
 
         Differentiable in ``y`` (``jax.grad(lambda y: table.at(y).delta_r)``)
         and in the table's arrays.  Beyond the grid the quantities are extended
@@ -309,14 +317,17 @@ def _concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def _second_derivatives(y: Array, values: Array) -> Array:
+def _second_derivatives(y: Array, values: Array, steps: Array) -> Array:
+    """(k, 2, n) one-sided knot second derivatives (`stepped_second_derivatives`) of the
+    k fields, stepping across the intervals ``steps`` (n - 1,) that hold a jump."""
     import jax
 
-    return jax.vmap(lambda v: natural_second_derivatives(y, v))(values)
+    return jax.vmap(lambda v: stepped_second_derivatives(y, v, steps))(values)
 
 
 def _evaluate_uniform(x: Array, values: Array, m: Array, xq: Array) -> Array:
-    """Evaluate k natural splines (values (k, n), m (k, n)) on uniform knots x at xq.
+    """Evaluate k piecewise cubics (values (k, n), one-sided second derivatives m (k, 2, n)
+    of `jaxrail._spline.stepped_second_derivatives`) on uniform knots x at xq.
 
     Returns shape (k, *xq.shape); linear extrapolation beyond the ends.
     """
@@ -327,7 +338,7 @@ def _evaluate_uniform(x: Array, values: Array, m: Array, xq: Array) -> Array:
     t = (xc - x[i]) / h
     u = 1.0 - t
     y0, y1 = values[:, i], values[:, i + 1]
-    m0, m1 = m[:, i], m[:, i + 1]
+    m0, m1 = m[:, 0, i], m[:, 1, i + 1]
     h26 = h * h / 6.0
     val = u * y0 + t * y1 + h26 * ((u**3 - u) * m0 + (t**3 - t) * m1)
     d1 = (y1 - y0) / h + h / 6.0 * (-(3.0 * u * u - 1.0) * m0 + (3.0 * t * t - 1.0) * m1)
