@@ -311,9 +311,9 @@ def critical_speed_cmd(
 def _demo_stability(out: Path, quick: bool) -> dict:
     """The demo's linear stability of the high-speed car on S1002/UIC60 1:40 (lateral model).
 
-    The S1002/UIC60 1:40 table has a near-jump of the rolling-radius difference for
-    |y| < 0.3 mm, so the linearisation at y = 0 sees the local slope there (the "local
-    conicity" Δr'(0)/2), not the equivalent conicity of a hunting amplitude.  Both are
+    On S1002/UIC60 1:40 the contact points jump at y = ±0.18 mm (Δr steps by 0.48 mm), so
+    the linearisation at y = 0 sees the slope between the jumps (the "local conicity"
+    Δr'(0)/2, about 0.11), not the equivalent conicity of a hunting amplitude.  Both are
     reported: (1) the exact linearisation of the S1002/UIC60 table at y = 0 and (2) the
     same car on a linear table with the EN 15302 equivalent conicity at 3 mm (C3).
     """
