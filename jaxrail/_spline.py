@@ -17,6 +17,11 @@ system (e.g. de Boor, *A Practical Guide to Splines*, ch. IV):
     m[0] = m[n-1] = 0,
 
 solved with ``jax.lax.linalg.tridiagonal_solve`` (differentiable, vmappable).
+
+`stepped_second_derivatives` is the variant for tabulated data with marked discontinuities
+(contact-point jumps of `jaxrail.contact.ContactTable`): natural splines between the marks,
+a monotone C1 cubic Hermite across each marked interval, stored as one-sided knot second
+derivatives so that the same evaluation formula applies.
 """
 
 from __future__ import annotations
