@@ -49,7 +49,6 @@ def natural_second_derivatives(x: Float[Array, " n"], y: Float[Array, " n"]) -> 
     return jnp.concatenate([zero, interior, zero])
 
 
-
 def stepped_second_derivatives(x: Float[Array, " n"], y: Float[Array, " n"],
                                steps: Bool[Array, " n-1"]) -> Float[Array, "2 n"]:
     """One-sided knot second derivatives of a C1 cubic that steps across marked intervals.
