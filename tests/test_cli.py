@@ -93,12 +93,13 @@ def test_simulate_command_writes_the_library_solution(tmp_path):
     path = tmp_path / "run.npz"
     out = _run("simulate", "--vehicle", "high_speed_car", "--config", "lateral", "--conicity", "0.18",
                "--speed-kmh", "180", "--track", "german-low", "--length", "200", "--t-final", "0.2",
-               "--out", str(path))
+               "--dt-ms", "1", "--out", str(path))
     assert "wrote" in out and path.is_file()
     model = _lateral_car(0.18, name=None)
     trk = jr.track.straight(irregularity=jr.track.irregularity("german-low", 200.0, seed=0))
-    sol = jr.simulate(model, trk, 50.0, 0.2, s0=30.0)
+    sol = jr.simulate(model, trk, 50.0, 0.2, s0=30.0, dt=1e-3)
     got = np.load(path)
+    assert int(got["num_steps"]) == 200 == int(sol.num_steps)     # --dt-ms 1: 0.2 s in 1 ms steps
     assert int(got["status"]) == 0 == int(sol.status)
     np.testing.assert_allclose(got["ts"], np.asarray(sol.ts), rtol=0, atol=0)
     np.testing.assert_allclose(got["ys"], np.asarray(sol.ys), rtol=1e-12, atol=1e-15)
@@ -111,6 +112,7 @@ def test_simulate_command_writes_the_library_solution(tmp_path):
     (("rootlocus", "--speeds-kmh", "fast"), "fast"),
     (("conicity", "--cant", "1/0"), "1/0"),
     (("simulate", "--speed-kmh", "-5"), "--speed-kmh"),
+    (("simulate", "--dt-ms", "0"), "--dt-ms"),
 ])
 def test_bad_options_are_usage_errors_naming_the_option(args, option):
     res = RUNNER.invoke(app, list(args))

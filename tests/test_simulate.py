@@ -230,6 +230,43 @@ def test_fixed_step_default_vs_tight_adaptive_on_irregular_track():
         assert np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)) < 0.01
 
 
+@pytest.mark.slow
+def test_default_step_on_s1002_uic60_meets_the_index_band_and_1ms_the_raw_signals():
+    """The same check on the default contact (new S1002 on UIC60 1:40, stepped across its
+    contact-point jumps), 350 km/h, German low (seed 1, 2 500 m), 20 s, Dopri5 1e-9
+    reference.  Measured at dt = 2 ms: carbody front ay / az 0.56 / 0.03 %; frame ay
+    above axle 0 in the 0.5-10 Hz band of A_high and the stability criteria 0.56 %
+    (frame 1: 0.68 %); A_high -0.035 %; Sperling W_y +0.005 %.  Unfiltered frame ay
+    misses the 1 % (2.0 %): the 20-100 Hz content from crossing the one-interval jump
+    steps; dt = 1 ms gives 0.37 % (docs/simulate.md)."""
+    from jaxrail.vehicle.presets import default_contact
+
+    p = high_speed_car()
+    m = jr.VehicleModel(p, default_contact(p), config="full")
+    trk = jr.track.straight(irregularity=jr.track.irregularity("german-low", 2500.0, seed=1))
+    outs = ("carbody_front_ay", "carbody_front_az", "frame0_ay_axle0")
+    kw = dict(s0=50.0, outputs=outs, save_states=False)
+    v = 350 / 3.6
+    ref = simulate(m, trk, v, 20.0, solver="dopri5", rtol=1e-9, atol=1e-11, max_steps=2 ** 19, **kw)
+    runs = {dt: simulate(m, trk, v, 20.0, dt=dt, **kw) for dt in (2e-3, 1e-3)}
+    assert int(ref.status) == SUCCESS and all(int(s.status) == SUCCESS for s in runs.values())
+    R = {n: np.asarray(ref.signal(n)) for n in outs}
+    rel = lambda a, b: np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2))  # noqa: E731
+    band = lambda x: np.asarray(jr.metrics.butter_filter(jnp.asarray(x), 0.005, (0.5, 10.0), "bandpass"))  # noqa: E731
+    S = {n: np.asarray(runs[2e-3].signal(n)) for n in outs}
+    assert rel(S["carbody_front_ay"], R["carbody_front_ay"]) < 0.01
+    assert rel(S["carbody_front_az"], R["carbody_front_az"]) < 0.01
+    assert rel(band(S["frame0_ay_axle0"]), band(R["frame0_ay_axle0"])) < 0.01
+    a_high = [float(jr.metrics.a_high(jnp.asarray(X["frame0_ay_axle0"]), 0.005)) for X in (S, R)]
+    assert abs(a_high[0] / a_high[1] - 1) < 0.005
+    w = [float(jr.metrics.sperling(jnp.asarray(X["carbody_front_ay"]), 0.005, "lateral")) for X in (S, R)]
+    assert abs(w[0] / w[1] - 1) < 1e-3
+    assert 0.01 < rel(S["frame0_ay_axle0"], R["frame0_ay_axle0"]) < 0.04     # the documented raw miss
+    fine = {n: np.asarray(runs[1e-3].signal(n)) for n in outs}
+    for n in outs:
+        assert rel(fine[n], R[n]) < 0.01
+
+
 def test_simulate_batch_pad_to_chunk_reuses_one_compilation():
     """Populations of 3 and 5 padded to one chunk of 6: the same numbers as the unpadded
     run, the padding discarded, and the second size compiles nothing new."""

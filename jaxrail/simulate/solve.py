@@ -8,8 +8,13 @@ Solvers (``solver=``, or any diffrax solver instance):
 * ``"rk4"`` (default): classical 4th-order Runge-Kutta with a constant step ``dt``
   (a diffrax `AbstractERK` with the classical tableau).  Fixed steps batch without
   lock-step waste under `vmap`.  The default dt = 2 ms is the largest step that keeps the
-  full high-speed car within 1 % RMS of a tight adaptive reference (frame ay 4.8e-3 at
-  300 km/h; 2.5 ms gave 1.2e-2) and within RK4's stability limit (|lambda| dt <= 2.8:
+  full high-speed car on a linear table within 1 % RMS of a tight adaptive reference
+  (frame ay 4.8e-3 at 300 km/h; 2.5 ms gave 1.2e-2).  On S1002/UIC60 it keeps carbody and
+  band-passed (0.5-10 Hz) frame accelerations within 1 % up to 350 km/h and A_high and
+  Sperling within 0.15 % up to 400 km/h, but not the unfiltered frame acceleration
+  (2.0 % at 350 km/h): use dt = 1 ms for unfiltered frame accelerations or wheel/rail
+  forces on real profiles, and above 350 km/h (docs/simulate.md).  2 ms is within RK4's
+  stability limit (|lambda| dt <= 2.8:
   |lambda|max 270-830 1/s at 40-125 m/s, up to ~1500 1/s at 20 m/s with the S1002 table,
   ~1800-3200 1/s at 5 m/s).  Below ~25 m/s use dt = 1 ms or less, or the implicit solver;
   fixed-step RK4 beyond its limit can give bounded but wrong answers (docs/simulate.md).
@@ -240,7 +245,8 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         solver: name (``"rk4"`` default, ``"tsit5"``, ``"dopri5"``, ``"kvaerno5"``, ...) or a
             diffrax solver instance.
         dt: constant step [s] (fixed-step) or initial step (adaptive).  Default 2 ms (see
-            above: accuracy and stability limits; use <= 1 ms below ~25 m/s).
+            above: accuracy and stability limits; use <= 1 ms below ~25 m/s, above
+            350 km/h and for unfiltered frame accelerations on real profiles).
         stepsize: ``"fixed"``, ``"adaptive"`` or None (fixed for rk4/euler, adaptive for the
             others).
         rtol, atol: PID-controller tolerances (adaptive); states are SI (m, rad, m/s) and
