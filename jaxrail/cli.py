@@ -450,9 +450,10 @@ def simulate_cmd(
     conicity: Optional[float] = typer.Option(None, help="linear contact of this conicity instead of S1002/UIC60"),
     config: str = typer.Option("full", help="model config: full or lateral"),
     solver: str = typer.Option("rk4", help="rk4 (fixed step, the library default), tsit5, dopri5, kvaerno5"),
-    dt_ms: float = typer.Option(2.0, help="rk4 step (adaptive solvers: initial step) [ms]; 2 ms keeps the "
-                                "indices within 0.15 %, use 1 for unfiltered frame accelerations on real "
-                                "profiles or above 350 km/h (docs/simulate.md)"),
+    dt_ms: Optional[float] = typer.Option(None, help="rk4 step (adaptive solvers: initial step) [ms]; default: "
+                                          "the library's 2 ms, which keeps the indices within 0.15 %; use 1 "
+                                          "for unfiltered frame accelerations on real profiles or above "
+                                          "350 km/h (docs/simulate.md)"),
     out: Path = typer.Option(Path("run.npz"), help="output .npz (ts, ys, status and every signal, SI)"),
     plot: bool = typer.Option(False, help="also write <out>.png (carbody, frame, wheelset signals)"),
 ):
@@ -464,11 +465,12 @@ def simulate_cmd(
     v = speed_kmh / 3.6
     if not v > 0:
         raise typer.BadParameter("--speed-kmh must be > 0")
-    if not dt_ms > 0:
+    if dt_ms is not None and not dt_ms > 0:
         raise typer.BadParameter(f"--dt-ms must be > 0, got {dt_ms}")
     model, trk = _simulation_setup(vehicle, track, length, seed, conicity, config)
     T = t_final if t_final is not None else max((length - 60.0) / v, 0.5)
-    sol = simulate(model, trk, v, T, s0=30.0, solver=solver, dt=dt_ms * 1e-3)
+    step = {} if dt_ms is None else {"dt": dt_ms * 1e-3}
+    sol = simulate(model, trk, v, T, s0=30.0, solver=solver, **step)
     np.savez(out, **sol.to_numpy())
     rep = _run_summary(sol)
     typer.echo(f"{vehicle} at {speed_kmh:.0f} km/h on {track}, {T:.2f} s: {rep['message']} ({rep['steps']} steps)")

@@ -55,6 +55,11 @@ def _run_a(model, track, speed, x0=None, t_final=T_A, **kw):
                              "wheelset3_sum_Y", "carbody_middle_ay"), **kw)
 
 
+def _relative_rms_error(a, b):
+    """RMS of a - b relative to the RMS of the reference b."""
+    return np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2))
+
+
 def _y_amp(sol, t0, t1, name="wheelset0_y"):
     ts, y = np.asarray(sol.ts), np.asarray(sol.signal(name))
     m = (ts >= t0) & (ts <= t1)
@@ -227,7 +232,7 @@ def test_fixed_step_default_vs_tight_adaptive_on_irregular_track():
     for n in outs:
         a, b = np.asarray(fixed.signal(n)), np.asarray(ref.signal(n))
         assert np.sqrt(np.mean(b ** 2)) > 0.1          # a real excitation (m/s^2)
-        assert np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)) < 0.01
+        assert _relative_rms_error(a, b) < 0.01
 
 
 @pytest.mark.slow
@@ -251,20 +256,20 @@ def test_default_step_on_s1002_uic60_meets_the_index_band_and_1ms_the_raw_signal
     runs = {dt: simulate(m, trk, v, 20.0, dt=dt, **kw) for dt in (2e-3, 1e-3)}
     assert int(ref.status) == SUCCESS and all(int(s.status) == SUCCESS for s in runs.values())
     R = {n: np.asarray(ref.signal(n)) for n in outs}
-    rel = lambda a, b: np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2))  # noqa: E731
     band = lambda x: np.asarray(jr.metrics.butter_filter(jnp.asarray(x), 0.005, (0.5, 10.0), "bandpass"))  # noqa: E731
     S = {n: np.asarray(runs[2e-3].signal(n)) for n in outs}
-    assert rel(S["carbody_front_ay"], R["carbody_front_ay"]) < 0.01
-    assert rel(S["carbody_front_az"], R["carbody_front_az"]) < 0.01
-    assert rel(band(S["frame0_ay_axle0"]), band(R["frame0_ay_axle0"])) < 0.01
+    assert _relative_rms_error(S["carbody_front_ay"], R["carbody_front_ay"]) < 0.01
+    assert _relative_rms_error(S["carbody_front_az"], R["carbody_front_az"]) < 0.01
+    assert _relative_rms_error(band(S["frame0_ay_axle0"]), band(R["frame0_ay_axle0"])) < 0.01
     a_high = [float(jr.metrics.a_high(jnp.asarray(X["frame0_ay_axle0"]), 0.005)) for X in (S, R)]
     assert abs(a_high[0] / a_high[1] - 1) < 0.005
     w = [float(jr.metrics.sperling(jnp.asarray(X["carbody_front_ay"]), 0.005, "lateral")) for X in (S, R)]
     assert abs(w[0] / w[1] - 1) < 1e-3
-    assert 0.01 < rel(S["frame0_ay_axle0"], R["frame0_ay_axle0"]) < 0.04     # the documented raw miss
+    # the documented miss of the unfiltered frame acceleration
+    assert 0.01 < _relative_rms_error(S["frame0_ay_axle0"], R["frame0_ay_axle0"]) < 0.04
     fine = {n: np.asarray(runs[1e-3].signal(n)) for n in outs}
     for n in outs:
-        assert rel(fine[n], R[n]) < 0.01
+        assert _relative_rms_error(fine[n], R[n]) < 0.01
 
 
 def test_simulate_batch_pad_to_chunk_reuses_one_compilation():
