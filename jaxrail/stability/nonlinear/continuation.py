@@ -1,0 +1,320 @@
+"""Branches of equilibria and of periodic orbits by pseudo-arclength continuation.
+
+    hp = hopf_point(field, bracket)                   # or a model's critical_speed
+    br = cycle_branch(field, hp.parameter, hp.omega, hp.x_eq, hp.mode, p_bounds=(lo, hi))
+    br.parameter, br.amplitude, br.stable, br.folds    # the hunting branch and its folds
+    eq = equilibrium_branch(field, p_start, p_end)     # steady states, with Hopf events
+
+The cycle branch starts at a Hopf point (branch switching onto the small cycle
+x ≈ x_eq + ε Re(q e^{iωt}), found with ε fixed, then continued in (X, T, p) with the
+shooting equations of `shooting`), and follows growing amplitude.  Each point carries
+its period, the amplitudes of all states, its Floquet multipliers and stability; the
+intervals between points carry events: folds of cycles (the p component of the tangent
+changes sign), period doubling (a real multiplier crosses −1), torus (a complex pair
+crosses the unit circle) and the monitored amplitude reaching ``amplitude_limit``
+(e.g. the flange clearance).  Folds are refined by `arclength.locate_fold`.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Complex, Float, Int
+
+from jaxrail import _linalg
+from jaxrail.stability.nonlinear.arclength import (BRANCH_START_FAILED, BRANCH_STATUS, locate_fold,
+                                                   pseudo_arclength, tangent)
+from jaxrail.stability.nonlinear.field import Field, SpeedField, ParameterField, as_field
+from jaxrail.stability.nonlinear.hopf import hopf_cycle_guess
+from jaxrail.stability.nonlinear.newton import NEWTON_CONVERGED, newton
+from jaxrail.stability.nonlinear.shooting import floquet, flow, monodromy, orbit_trajectory
+
+__all__ = ["Branch", "cycle_branch", "equilibrium_branch", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
+           "EVENT_AMPLITUDE_LIMIT", "EVENT_HOPF", "EVENTS"]
+
+EVENT_FOLD, EVENT_PERIOD_DOUBLING, EVENT_TORUS, EVENT_AMPLITUDE_LIMIT, EVENT_HOPF = 1, 2, 4, 8, 16
+EVENTS = {EVENT_FOLD: "fold", EVENT_PERIOD_DOUBLING: "period doubling", EVENT_TORUS: "torus (Neimark-Sacker)",
+          EVENT_AMPLITUDE_LIMIT: "amplitude limit (flange)", EVENT_HOPF: "Hopf"}
+
+
+class Branch(eqx.Module):
+    """A continued branch (fields may carry leading batch axes; K = n_points, entries past
+    ``count`` are NaN / False).
+
+    Attributes:
+        kind: ``"cycle"`` or ``"equilibrium"`` (static).
+        parameter: p of every point (K,) (speed [m/s] for a model).
+        period: T [s] (cycles; NaN for equilibria) (K,).
+        amplitude: half peak-to-peak of the monitored state (cycles) or its deviation
+            from the first point (equilibria) (K,) [state units].
+        amplitudes: the same for every state (K, n).
+        states: X_0 of the cycle (on the section) or the equilibrium (K, n).
+        multipliers: Floquet multipliers (cycles) or eigenvalues (equilibria) (K, n).
+        stable: orbitally / asymptotically stable (K,).
+        events: bit mask per interval (k, k+1) of `EVENTS` (K,).
+        folds: parameter values of the refined folds (max_folds,), NaN padded, in branch order.
+        fold_amplitudes: monitored amplitude at each fold (max_folds,).
+        fold_ok: each fold refined to |t_p| < 1e-8 (max_folds,).
+        count: number of valid points.
+        status: `arclength.BRANCH_STATUS` code.
+        amplitude_state: name of the monitored state (static).
+    """
+
+    parameter: Float[Array, " K"]
+    period: Float[Array, " K"]
+    amplitude: Float[Array, " K"]
+    amplitudes: Float[Array, "K n"]
+    states: Float[Array, "K n"]
+    multipliers: Complex[Array, "K n"]
+    stable: Bool[Array, " K"]
+    events: Int[Array, " K"]
+    folds: Float[Array, " F"]
+    fold_amplitudes: Float[Array, " F"]
+    fold_ok: Bool[Array, " F"]
+    count: Int[Array, ""]
+    status: Int[Array, ""]
+    kind: str = eqx.field(static=True, default="cycle")
+    amplitude_state: str = eqx.field(static=True, default="")
+
+    @property
+    def valid(self) -> Bool[Array, " K"]:
+        return jnp.arange(self.parameter.shape[-1]) < self.count[..., None]
+
+    @property
+    def message(self) -> str:
+        return BRANCH_STATUS.get(int(np.asarray(self.status)), "?")
+
+    def event_points(self, event: int) -> np.ndarray:
+        """Indices k of the intervals (k, k+1) that carry ``event`` (eager)."""
+        return np.nonzero(np.asarray(self.events) & event)[0]
+
+    def __repr__(self) -> str:
+        try:
+            n = int(self.count)
+            p = np.asarray(self.parameter)[:n]
+            folds = np.asarray(self.folds)
+            folds = folds[np.isfinite(folds)]
+            return (f"Branch(kind={self.kind!r}, points={n}, parameter {p.min():.6g}..{p.max():.6g}, "
+                    f"folds={np.round(folds, 6).tolist()}, status={int(self.status)} '{self.message}')")
+        except TypeError:
+            return f"Branch(kind={self.kind!r}, batch shape {np.shape(self.count)})"
+
+
+def _state_index(field: Field, state) -> int:
+    if isinstance(state, str):
+        return list(field.state_names).index(state)
+    return int(state)
+
+
+def _interval_events(multipliers, trivial_mask, t_p, valid, amp, amplitude_limit):
+    """Event bit masks of the intervals (k, k+1) of a cycle branch."""
+    mu = multipliers
+    absmu = jnp.where(trivial_mask, 0.0, jnp.abs(mu))
+    outside = absmu > 1.0
+    is_real = jnp.abs(jnp.imag(mu)) <= 1e-7 * jnp.maximum(jnp.abs(mu), 1e-300)
+    n_neg = jnp.sum(outside & is_real & (jnp.real(mu) < 0), axis=-1)
+    n_cpx = jnp.sum(outside & ~is_real, axis=-1)
+    both = valid[:-1] & valid[1:]
+    fold = (jnp.sign(t_p[:-1]) != jnp.sign(t_p[1:])) & both
+    pd = (n_neg[:-1] != n_neg[1:]) & both
+    tor = (n_cpx[:-1] != n_cpx[1:]) & both
+    lim = (amp[:-1] <= amplitude_limit) & (amp[1:] > amplitude_limit) & both
+    ev = fold * EVENT_FOLD + pd * EVENT_PERIOD_DOUBLING + tor * EVENT_TORUS + lim * EVENT_AMPLITUDE_LIMIT
+    return jnp.concatenate([ev, jnp.zeros((1,), ev.dtype)]).astype(jnp.int32)
+
+
+def _defaults(field: Field):
+    """(start amplitude ε, amplitude scale) in state units: 0.1 mm and 2 mm for vehicles."""
+    if isinstance(field, (SpeedField, ParameterField)):
+        return 1e-4, 2e-3
+    return 1e-2, 0.2
+
+
+def cycle_branch(system, parameter, omega, x_eq, mode, *, p_bounds, n_points: int = 40, segments: int = 1,
+                 steps: int = 128, amplitude_state=0, start_amplitude=None, amplitude_scale=None,
+                 parameter_scale=None, amplitude_limit: float = np.inf, h0: float = 0.5, h_max: float = 4.0,
+                 h_min: float = 1e-4, max_folds: int = 4, samples: int = 128, track=None) -> Branch:
+    """The branch of periodic orbits born at the Hopf point (parameter, ±iω, x_eq, q).
+
+    Args:
+        system: a jaxrail model (parameter = speed [m/s]) or a `Field`.
+        parameter, omega, x_eq, mode: the Hopf point: p*, ω [rad/s], the equilibrium (n,)
+            and the critical right eigenvector q (n,) — e.g. from `hopf_point`, or from a
+            model's `critical_speed` (speed, 2π·frequency, zeros, mode).
+        p_bounds: (p_lo, p_hi), the parameter window.
+        n_points: maximal number of branch points (static; the buffers' length).
+        segments, steps: shooting segments and Tsit5 steps per segment.
+        amplitude_state: the monitored state (name or index; default the first state —
+            the leading wheelset's lateral displacement of a vehicle).
+        start_amplitude: ε of the first cycle, as the largest state excursion (default
+            0.1 mm for a model, 0.01 for a `FunctionField`).
+        amplitude_scale: scale of the states in the arclength norm (default 2 mm / 0.2).
+        parameter_scale: scale of p in the norm (default 5 % of |p*|, at least 0.05).
+        amplitude_limit: the branch ends where the monitored amplitude exceeds this (e.g.
+            the flange clearance [m]); the crossing is an `EVENT_AMPLITUDE_LIMIT`.
+        h0, h_max, h_min: initial, largest and smallest arclength steps (scaled units).
+        max_folds: folds refined (static).
+        samples: points per period for amplitudes.
+
+    Returns:
+        `Branch` (kind ``"cycle"``).  jit-able (the inputs may be traced) and vmap-safe.
+    """
+    field = as_field(system, track=track)
+    return _cycle_branch(field, jnp.asarray(parameter, dtype=jnp.result_type(float)), jnp.asarray(omega),
+                         jnp.asarray(x_eq), jnp.asarray(mode), p_bounds=tuple(map(float, p_bounds)),
+                         n_points=n_points, segments=segments, steps=steps,
+                         amp_idx=_state_index(field, amplitude_state),
+                         eps=start_amplitude if start_amplitude is not None else _defaults(field)[0],
+                         amp_scale=amplitude_scale if amplitude_scale is not None else _defaults(field)[1],
+                         p_scale=parameter_scale, amplitude_limit=float(amplitude_limit), h0=h0, h_max=h_max,
+                         h_min=h_min, max_folds=max_folds, samples=samples)
+
+
+@eqx.filter_jit
+def _cycle_branch(field, p_h, omega, x_eq, q, *, p_bounds, n_points, segments, steps, amp_idx, eps, amp_scale, p_scale,
+                  amplitude_limit, h0, h_max, h_min, max_folds, samples):
+    n = x_eq.shape[0]
+    dtype = x_eq.dtype
+    qn = q / jnp.max(jnp.abs(q))
+    k = jnp.argmax(jnp.abs(qn[: max(1, n // 2)]))                # section: the largest position component
+    return _cycle_branch_at(field, p_h, omega, x_eq, qn, k, p_bounds=p_bounds, n_points=n_points,
+                            segments=segments, steps=steps, amp_idx=amp_idx, eps=eps, amp_scale=amp_scale,
+                            p_scale=p_scale, amplitude_limit=amplitude_limit, h0=h0, h_max=h_max, h_min=h_min,
+                            max_folds=max_folds, samples=samples)
+
+
+def _cycle_branch_at(field, p_h, omega, x_eq, qn, k, *, p_bounds, n_points, segments, steps, amp_idx, eps, amp_scale,
+                     p_scale, amplitude_limit, h0, h_max, h_min, max_folds, samples):
+    n = x_eq.shape[0]
+    dtype = x_eq.dtype
+    # phase index must be static for the residual: select with a one-hot instead
+    G = _cycle_problem_dynamic(field, x_eq, k, n=n, segments=segments, steps=steps)
+    x0, T0, dirn = hopf_cycle_guess(x_eq, qn, omega, k, eps)
+    X0 = x0[None] if segments == 1 else orbit_trajectory(field, x0, T0, p_h, steps=steps * segments,
+                                                         samples=segments)
+    w_guess = jnp.concatenate([X0.reshape(-1), T0[None], p_h[None]])
+    a = jnp.zeros_like(w_guess).at[:n].set(dirn / jnp.dot(dirn, dirn))
+
+    def H_start(w):
+        return jnp.concatenate([G(w), (jnp.dot(a[:n], w[:n] - x_eq) - eps)[None]])
+
+    start = newton(H_start, w_guess, rtol=1e-11, atol=1e-14, max_steps=20)
+    w0 = start.u
+    start_jac = start.jacobian           # rows: G, then the amplitude condition
+    s_state = amp_scale * jnp.maximum(jnp.abs(qn), 0.05)
+    s_x = jnp.tile(s_state, segments)
+    ps = p_scale if p_scale is not None else jnp.maximum(0.05 * jnp.abs(p_h), 0.05)
+    scale = jnp.concatenate([s_x, (T0 * 0.1)[None], jnp.asarray(ps, dtype)[None]])
+    # tangent dw/dε: [J; a] t = [0; 1]
+    t_eps = _linalg.solve(start.jacobian, jnp.zeros((w0.shape[0],), dtype).at[-1].set(1.0))
+    t0 = t_eps / scale
+    t0 = t0 / jnp.linalg.norm(t0)
+
+    def peak(w):
+        traj = orbit_trajectory(field, w[:n], w[-2], w[-1], steps=steps * segments, samples=samples)
+        return 0.5 * (jnp.max(traj, axis=0) - jnp.min(traj, axis=0))
+
+    # the amplitudes ride along as the monitor: (monitored, all states)
+    res = pseudo_arclength(G, w0, t0, start_jac[:-1], scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max,
+                           p_bounds=p_bounds, monitor=lambda w: (lambda a: jnp.concatenate([a[amp_idx][None], a]))(
+                               peak(w)), monitor_limit=amplitude_limit)
+    start_ok = start.status == NEWTON_CONVERGED
+    valid = (jnp.arange(n_points) < res.count) & start_ok
+    amps = jnp.where(valid[:, None], res.monitor[:, 1:], jnp.nan)
+    N = w0.shape[0] - 1
+    mu, triv, mmax = jax.vmap(lambda J: floquet(monodromy(J[:, :N], n, segments)))(
+        jnp.where(valid[:, None, None], res.jacobians, start_jac[None, :-1]))
+    trivial_mask = jnp.arange(n)[None, :] == triv[:, None]
+    mu = jnp.where(valid[:, None], mu, jnp.nan)
+    stable = valid & (mmax < 1.0)
+    t_p = res.tangents[:, -1]
+    events = _interval_events(mu, trivial_mask, t_p, valid, amps[:, amp_idx], amplitude_limit)
+    # folds
+    fold_iv = jnp.nonzero((events & EVENT_FOLD) > 0, size=max_folds, fill_value=0)[0]
+    has = ((events & EVENT_FOLD) > 0)[fold_iv] & (jnp.arange(max_folds) < jnp.sum((events & EVENT_FOLD) > 0))
+
+    def refine(i):
+        wf, tf, Jf, ok = locate_fold(G, res.points[i], res.tangents[i], res.points[i + 1], scale)
+        return wf, ok
+
+    wf, okf = jax.vmap(refine)(jnp.minimum(fold_iv, n_points - 2))
+    amp_f = jax.vmap(peak)(jnp.where(has[:, None], wf, w0[None]))[:, amp_idx]
+    folds = jnp.where(has, wf[:, -1], jnp.nan)
+    P = res.points
+    status = jnp.where(start_ok, res.status, BRANCH_START_FAILED).astype(jnp.int32)
+    return Branch(parameter=jnp.where(valid, P[:, -1], jnp.nan), period=jnp.where(valid, P[:, -2], jnp.nan),
+                  amplitude=amps[:, amp_idx], amplitudes=amps,
+                  states=jnp.where(valid[:, None], P[:, :n], jnp.nan), multipliers=mu, stable=stable, events=events,
+                  folds=folds, fold_amplitudes=jnp.where(has, amp_f, jnp.nan), fold_ok=has & okf,
+                  count=jnp.where(start_ok, res.count, 0).astype(jnp.int32), status=status, kind="cycle",
+                  amplitude_state=tuple(field.state_names)[amp_idx])
+
+
+def _cycle_problem_dynamic(field, x_eq, k, *, n, segments, steps):
+    """G(w), w = (X, T, p): the shooting equations with the section x_k = x_eq,k (k may be traced:
+    one-hot selection)."""
+    e = (jnp.arange(n) == k).astype(x_eq.dtype)
+
+    def G(w):
+        X = w[:-2].reshape(segments, n)
+        T, p = w[-2], w[-1]
+        ends = jax.vmap(lambda x: flow(field, x, T / segments, p, steps=steps))(X)
+        r = ends - jnp.roll(X, -1, axis=0)
+        return jnp.concatenate([r.reshape(-1), jnp.dot(e, X[0] - x_eq)[None]])
+    return G
+
+
+def equilibrium_branch(system, p_start, p_end, *, x0=None, n_points: int = 40, amplitude_state=0, scale=None,
+                       h0: float = 0.5, h_max: float = 4.0, h_min: float = 1e-4, track=None) -> Branch:
+    """Steady states x*(p) from p_start towards p_end by pseudo-arclength continuation, with
+    their eigenvalues (``multipliers``), stability (max Re λ < 0) and Hopf events (a
+    complex pair crossing the imaginary axis).  ``scale``: per-state scale of the
+    arclength norm (default 1 mm for a model, 0.1 otherwise)."""
+    field = as_field(system, track=track)
+    p0 = jnp.asarray(p_start, dtype=jnp.result_type(float))
+    x = field.equilibrium_guess(p0) if x0 is None else jnp.asarray(x0)
+    n = x.shape[0]
+    s = (1e-3 if isinstance(field, (SpeedField, ParameterField)) else 0.1) if scale is None else scale
+    span = abs(float(p_end) - float(p_start))
+    return _equilibrium_branch(field, p0, x, jnp.asarray(float(np.sign(float(p_end) - float(p_start)))),
+                               p_bounds=(min(float(p_start), float(p_end)) - 1e-12 * span,
+                                         max(float(p_start), float(p_end)) + 1e-12 * span),
+                               n_points=n_points, amp_idx=_state_index(field, amplitude_state),
+                               scale=jnp.concatenate([jnp.broadcast_to(jnp.asarray(s, x.dtype), (n,)),
+                                                      jnp.asarray([span / 20], x.dtype)]),
+                               h0=h0, h_max=h_max, h_min=h_min)
+
+
+@eqx.filter_jit
+def _equilibrium_branch(field, p0, x, direction, *, p_bounds, n_points, amp_idx, scale, h0, h_max, h_min):
+    n = x.shape[0]
+    G = lambda w: field(w[:n], w[n])
+    st = newton(lambda y: field(y, p0), x, rtol=1e-12, atol=1e-15, max_steps=30)
+    w0 = jnp.concatenate([st.u, p0[None]])
+    t0 = jnp.zeros_like(w0).at[-1].set(direction)
+    J0 = jax.jacfwd(G)(w0)
+    res = pseudo_arclength(G, w0, t0, J0, scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max, p_bounds=p_bounds)
+    ok = st.status == NEWTON_CONVERGED
+    valid = (jnp.arange(n_points) < res.count) & ok
+    lam = jax.vmap(lambda J: _linalg.eigvals(J[:, :n]))(jnp.where(valid[:, None, None], res.jacobians,
+                                                                 res.jacobians[0][None]))
+    lam = jnp.where(valid[:, None], lam, jnp.nan)
+    cpx = jnp.imag(lam) > 1e-9
+    re_c = jnp.max(jnp.where(cpx, jnp.real(lam), -jnp.inf), axis=-1)
+    stable = valid & (jnp.max(jnp.real(lam), axis=-1) < 0)
+    both = valid[:-1] & valid[1:]
+    hopf = (jnp.sign(re_c[:-1]) != jnp.sign(re_c[1:])) & both & jnp.isfinite(re_c[:-1]) & jnp.isfinite(re_c[1:])
+    t_p = res.tangents[:, -1]
+    fold = (jnp.sign(t_p[:-1]) != jnp.sign(t_p[1:])) & both
+    ev = jnp.concatenate([hopf * EVENT_HOPF + fold * EVENT_FOLD, jnp.zeros((1,), jnp.int32)]).astype(jnp.int32)
+    X = jnp.where(valid[:, None], res.points[:, :n], jnp.nan)
+    dev = jnp.abs(X - X[0][None])
+    nan1 = jnp.full((1,), jnp.nan, x.dtype)
+    return Branch(parameter=jnp.where(valid, res.points[:, -1], jnp.nan), period=jnp.full((n_points,), jnp.nan),
+                  amplitude=dev[:, amp_idx], amplitudes=dev, states=X, multipliers=lam, stable=stable, events=ev,
+                  folds=nan1, fold_amplitudes=nan1, fold_ok=jnp.zeros((1,), bool),
+                  count=jnp.where(ok, res.count, 0).astype(jnp.int32),
+                  status=jnp.where(ok, res.status, BRANCH_START_FAILED).astype(jnp.int32), kind="equilibrium",
+                  amplitude_state=tuple(field.state_names)[amp_idx])

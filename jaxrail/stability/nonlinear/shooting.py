@@ -1,0 +1,289 @@
+"""Periodic orbits by single and multiple shooting on the diffrax flow, with Floquet multipliers.
+
+A periodic orbit of ẋ = f(x, p) with period T is sought as m segment start states
+X_0 … X_{m−1} and T:
+
+    φ(X_i, T/m; p) − X_{(i+1) mod m} = 0        (i = 0 … m−1, m·n equations)
+    X_0[k] − c = 0                              (phase condition: a Poincaré section)
+
+φ(x, τ; p) is the flow over time τ, integrated as dx/ds = τ f(x, p) on s ∈ [0, 1] with a
+fixed number of Tsit5 steps (so the discrete flow, and its derivatives, are smooth in
+x, τ and p; Newton converges quadratically on the exact Jacobian).  The monodromy matrix
+is the product of the segment Jacobians Φ_i = ∂φ/∂x(X_i), read off the shooting Jacobian
+that `jax.jacfwd` builds through the flow (`diffrax.ForwardMode`); measured against the
+variational equations it is the same computation (the jvp of the flow *is* the
+variational equation, integrated with the same steps), so no second code path is kept.
+Floquet multipliers are its eigenvalues; one of them is the trivial multiplier 1.
+"""
+
+from __future__ import annotations
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Complex, Float, Int
+
+from jaxrail import _linalg
+from jaxrail.stability.nonlinear.field import Field, as_field
+from jaxrail.stability.nonlinear.newton import NEWTON_CONVERGED, NEWTON_NONFINITE, newton
+
+__all__ = ["PeriodicOrbit", "periodic_orbit", "flow", "orbit_trajectory", "cycle_residual", "floquet",
+           "guess_from_trajectory", "ORBIT_STATUS", "ORBIT_CONVERGED", "ORBIT_NOT_CONVERGED", "ORBIT_NONFINITE",
+           "ORBIT_TRIVIAL"]
+
+ORBIT_CONVERGED, ORBIT_NOT_CONVERGED, ORBIT_NONFINITE, ORBIT_TRIVIAL = 0, 1, 2, 3
+ORBIT_STATUS = {ORBIT_CONVERGED: "converged", ORBIT_NOT_CONVERGED: "Newton did not converge",
+                ORBIT_NONFINITE: "non-finite flow or residual (diverged)",
+                ORBIT_TRIVIAL: "collapsed onto the equilibrium (no cycle)"}
+
+
+def flow(field: Field, x0: Float[Array, " n"], tau: Float[Array, ""], p: Float[Array, ""], *, steps: int,
+         adjoint: diffrax.AbstractAdjoint | None = None) -> Float[Array, " n"]:
+    """x(τ) of ẋ = f(x, p), x(0) = x0, with ``steps`` fixed Tsit5 steps (dx/ds = τ f, s ∈ [0, 1]).
+
+    ``adjoint`` defaults to `diffrax.ForwardMode` (forward-mode autodiff: `jax.jacfwd`,
+    `jax.jvp`); pass `diffrax.RecursiveCheckpointAdjoint()` for reverse mode."""
+    term = diffrax.ODETerm(lambda s, x, a: a[0] * field(x, a[1]))
+    sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), 0.0, 1.0, 1.0 / steps, x0, args=(tau, p),
+                              stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
+                              max_steps=steps + 2, adjoint=adjoint if adjoint is not None else diffrax.ForwardMode(),
+                              throw=False)
+    return sol.ys[-1]
+
+
+def orbit_trajectory(field: Field, x0, period, p, *, steps: int, samples: int = 256) -> Float[Array, "samples n"]:
+    """States at ``samples`` equally spaced times over one period from x0 (same steps as the
+    shooting flow; the samples exclude t = T)."""
+    term = diffrax.ODETerm(lambda s, x, a: a[0] * field(x, a[1]))
+    ts = jnp.arange(samples) / samples
+    sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), 0.0, 1.0, 1.0 / steps, x0, args=(period, p),
+                              stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(ts=ts),
+                              max_steps=steps + 2, throw=False)
+    return sol.ys
+
+
+def cycle_residual(field: Field, u: Float[Array, " N"], p, *, n: int, segments: int, steps: int, phase_index: int,
+                   phase_value, adjoint=None) -> Float[Array, " N"]:
+    """The m·n + 1 shooting equations for u = (X_0 … X_{m−1}, T) (module docstring)."""
+    X = u[:-1].reshape(segments, n)
+    T = u[-1]
+    ends = jax.vmap(lambda x: flow(field, x, T / segments, p, steps=steps, adjoint=adjoint))(X)
+    r = ends - jnp.roll(X, -1, axis=0)
+    return jnp.concatenate([r.reshape(-1), (X[0, phase_index] - phase_value)[None]])
+
+
+def monodromy(J: Float[Array, "N N"], n: int, segments: int) -> Float[Array, "n n"]:
+    """Monodromy matrix Φ_{m−1}···Φ_0 from the shooting Jacobian ∂(residual)/∂u."""
+    M = jnp.eye(n, dtype=J.dtype)
+    for i in range(segments):
+        Phi = J[i * n:(i + 1) * n, i * n:(i + 1) * n]
+        if segments == 1:           # the residual is φ(X_0) − X_0: its block is Φ − I
+            Phi = Phi + jnp.eye(n, dtype=J.dtype)
+        M = Phi @ M
+    return M
+
+
+def floquet(M: Float[Array, "n n"]) -> tuple[Complex[Array, " n"], Int[Array, ""], Float[Array, ""]]:
+    """(multipliers sorted by decreasing modulus, index of the trivial one — the closest
+    to 1 —, largest modulus of the others)."""
+    mu = _linalg.eigvals(M)
+    mu = mu[jnp.argsort(-jnp.abs(mu))]
+    trivial = jnp.argmin(jnp.abs(mu - 1.0))
+    others = jnp.where(jnp.arange(mu.shape[0]) == trivial, 0.0, jnp.abs(mu))
+    return mu, trivial.astype(jnp.int32), jnp.max(others)
+
+
+class PeriodicOrbit(eqx.Module):
+    """A periodic orbit (fields may carry leading batch axes).
+
+    Attributes:
+        parameter: the parameter value p (the speed V [m/s] for a model).
+        period: T [s].
+        states: segment start states X_i (segments, n), X_0 on the phase section.
+        multipliers: Floquet multipliers, decreasing modulus (n,), the trivial one included.
+        trivial_index: index of the trivial multiplier (the one closest to 1).
+        trivial_error: |μ_trivial − 1| (small for a resolved orbit).
+        max_multiplier: largest modulus of the non-trivial multipliers (< 1: stable).
+        amplitudes: half the peak-to-peak value of every state over the orbit (n,) [state units].
+        peak: max |x_k − x_eq,k| of every state over the orbit (n,), about the reference
+            state given (the equilibrium) [state units].
+        residual: max-norm of the shooting residual.
+        iterations: Newton iterations.
+        status: `ORBIT_STATUS` code (0 converged).
+        state_names: the field's state names (static).
+    """
+
+    parameter: Float[Array, ""]
+    period: Float[Array, ""]
+    states: Float[Array, "m n"]
+    multipliers: Complex[Array, " n"]
+    trivial_index: Int[Array, ""]
+    trivial_error: Float[Array, ""]
+    max_multiplier: Float[Array, ""]
+    amplitudes: Float[Array, " n"]
+    peak: Float[Array, " n"]
+    residual: Float[Array, ""]
+    iterations: Int[Array, ""]
+    status: Int[Array, ""]
+    state_names: tuple[str, ...] = eqx.field(static=True, default=())
+
+    @property
+    def x0(self) -> Float[Array, " n"]:
+        return self.states[..., 0, :]
+
+    @property
+    def frequency(self) -> Float[Array, ""]:
+        """1/T [Hz]."""
+        return 1.0 / self.period
+
+    @property
+    def stable(self) -> Bool[Array, ""]:
+        """Orbitally stable: converged and every non-trivial multiplier inside the unit circle."""
+        return (self.status == ORBIT_CONVERGED) & (self.max_multiplier < 1.0)
+
+    @property
+    def converged(self) -> Bool[Array, ""]:
+        return self.status == ORBIT_CONVERGED
+
+    def amplitude(self, name: str) -> Float[Array, ""]:
+        """Half peak-to-peak of the named state (e.g. ``"wheelset0.y"`` [m])."""
+        return self.amplitudes[..., self.state_names.index(name)]
+
+    def __repr__(self) -> str:
+        try:
+            s = int(np.asarray(self.status))
+            return (f"PeriodicOrbit(parameter={float(self.parameter):.6g}, period={float(self.period):.6g} s, "
+                    f"max |mu| = {float(self.max_multiplier):.4f} ({'stable' if s == 0 and float(self.max_multiplier) < 1 else 'unstable'}), "
+                    f"status={s} '{ORBIT_STATUS.get(s, '?')}')")
+        except TypeError:
+            return f"PeriodicOrbit(batch shape {np.shape(self.period)})"
+
+
+def guess_from_trajectory(ts, xs, state_index: int, *, tail: float | None = None) -> tuple[np.ndarray, float]:
+    """(x0, T) from a simulated record that has settled on a cycle: T from the last
+    upward crossings of the mean of state ``state_index``, x0 the state at the last one
+    (NumPy; eager).  ``ts`` (n_t,), ``xs`` (n_t, n); ``tail`` [s] limits the record."""
+    ts = np.asarray(ts, dtype=float)
+    xs = np.asarray(xs, dtype=float)
+    if tail is not None:
+        keep = ts >= ts[-1] - tail
+        ts, xs = ts[keep], xs[keep]
+    y = xs[:, state_index] - np.mean(xs[:, state_index])
+    up = np.nonzero((y[:-1] < 0) & (y[1:] >= 0))[0]
+    if up.size < 3:
+        raise ValueError("guess_from_trajectory: fewer than 3 upward crossings in the record; simulate longer "
+                         "or check that the motion is periodic")
+    # linear interpolation of the crossing times
+    tc = ts[up] - y[up] * (ts[up + 1] - ts[up]) / (y[up + 1] - y[up])
+    T = float(np.mean(np.diff(tc[-3:])))
+    i = up[-2]
+    w = -y[i] / (y[i + 1] - y[i])
+    x0 = (1 - w) * xs[i] + w * xs[i + 1]
+    return x0, T
+
+
+def _solve_orbit(field, p, u0, x_ref, *, n, segments, steps, phase_index, phase_value, rtol, atol, max_steps,
+                 samples, trivial_amplitude):
+    H = lambda u: cycle_residual(field, u, p, n=n, segments=segments, steps=steps, phase_index=phase_index,
+                                 phase_value=phase_value)
+    res = newton(H, u0, rtol=rtol, atol=atol, max_steps=max_steps)
+    return orbit_from_solution(field, p, res.u, res.jacobian, res.residual, res.iterations, res.status, x_ref,
+                               n=n, segments=segments, steps=steps, samples=samples,
+                               trivial_amplitude=trivial_amplitude)
+
+
+def orbit_from_solution(field, p, u, J, residual, iterations, newton_status, x_ref, *, n, segments, steps, samples,
+                        trivial_amplitude) -> PeriodicOrbit:
+    """Assemble a `PeriodicOrbit` from converged shooting unknowns and their Jacobian."""
+    X = u[:-1].reshape(segments, n)
+    T = u[-1]
+    mu, trivial, mmax = floquet(monodromy(J, n, segments))
+    traj = orbit_trajectory(field, X[0], T, p, steps=steps * segments, samples=samples)
+    amps = 0.5 * (jnp.max(traj, axis=0) - jnp.min(traj, axis=0))
+    peak = jnp.max(jnp.abs(traj - x_ref), axis=0)
+    finite = jnp.all(jnp.isfinite(u)) & jnp.isfinite(residual) & jnp.all(jnp.isfinite(amps)) & (T > 0)
+    trivial_orbit = jnp.max(amps) < trivial_amplitude
+    status = jnp.where(~finite | (newton_status == NEWTON_NONFINITE), ORBIT_NONFINITE,
+                       jnp.where(newton_status != NEWTON_CONVERGED, ORBIT_NOT_CONVERGED,
+                                 jnp.where(trivial_orbit, ORBIT_TRIVIAL, ORBIT_CONVERGED))).astype(jnp.int32)
+    return PeriodicOrbit(parameter=jnp.asarray(p), period=T, states=X, multipliers=mu, trivial_index=trivial,
+                         trivial_error=jnp.abs(mu[trivial] - 1.0), max_multiplier=mmax, amplitudes=amps, peak=peak,
+                         residual=residual, iterations=iterations, status=status,
+                         state_names=tuple(field.state_names))
+
+
+def default_phase_index(field: Field, x0, p) -> int:
+    """The state that moves fastest at x0 (largest |f_k(x0, p)|): the section x_k = x0[k]
+    through the guess is then crossed transversally (eager)."""
+    return int(np.argmax(np.abs(np.asarray(field(jnp.asarray(x0), jnp.asarray(p))))))
+
+
+def periodic_orbit(system, parameter, guess, *, segments: int = 1, steps: int = 256, phase_index: int | str | None = None,
+                   phase_value=None, x_ref=None, track=None, rtol: float = 1e-10, atol: float = 1e-13, max_steps: int = 16,
+                   samples: int = 256, trivial_amplitude: float = 1e-9) -> PeriodicOrbit:
+    """A periodic orbit of ``system`` at parameter ``parameter`` by single or multiple shooting.
+
+    Args:
+        system: a jaxrail model (the parameter is then the forward speed V [m/s] on
+            ``track``, default ideal straight track) or a `Field`.
+        parameter: the parameter value p (speed [m/s] for a model).
+        guess: ``(x0, T)``: a state on (or near) the orbit (n,) and the period T [s], e.g.
+            from `guess_from_trajectory` of a `jaxrail.simulate` run; or a `PeriodicOrbit`.
+        segments: m, the number of shooting segments (1: single shooting).
+        steps: fixed Tsit5 steps per segment.
+        phase_index: state (index or name) of the Poincaré section X_0[k] = c; default:
+            the state that moves fastest at the guess.
+        phase_value: c; default the guess's own value x0[k] (the section through the guess).
+        x_ref: reference state of `PeriodicOrbit.peak` (default the field's equilibrium
+            guess, i.e. the centred vehicle).
+        rtol, atol, max_steps: Newton settings.
+        samples: points per period for the amplitudes.
+        trivial_amplitude: an orbit whose largest half peak-to-peak is below this is
+            reported as `ORBIT_TRIVIAL` (Newton fell onto the equilibrium).
+
+    Returns:
+        `PeriodicOrbit` with a status (never raises inside jit; vmap over guesses or
+        parameters with `jax.vmap` of a closure).
+    """
+    field = as_field(system, track=track)
+    p = jnp.asarray(parameter, dtype=jnp.result_type(float))
+    if isinstance(guess, PeriodicOrbit):
+        x0, T = guess.x0, guess.period
+    else:
+        x0, T = guess
+    x0 = jnp.asarray(x0, dtype=p.dtype)
+    T = jnp.asarray(T, dtype=p.dtype)
+    n = x0.shape[0]
+    if x_ref is None:
+        x_ref = field.equilibrium_guess(p)
+    x_ref = jnp.asarray(x_ref, dtype=p.dtype)
+    if isinstance(phase_index, str):
+        phase_index = list(field.state_names).index(phase_index)
+    if phase_index is None:
+        phase_index = default_phase_index(field, x0, p)
+    phase_value = x0[int(phase_index)] if phase_value is None else jnp.asarray(phase_value, dtype=p.dtype)
+    if segments < 1 or steps < 4:
+        raise ValueError(f"periodic_orbit: segments must be >= 1 and steps >= 4, got {segments}, {steps}")
+    X = _initial_segments(field, x0, T, p, segments=segments, steps=steps)
+    u0 = jnp.concatenate([X.reshape(-1), T[None]])
+    return _solve_orbit_jit(field, p, u0, x_ref, phase_value, n=n, segments=segments, steps=steps,
+                            phase_index=int(phase_index), rtol=rtol, atol=atol, max_steps=max_steps, samples=samples,
+                            trivial_amplitude=trivial_amplitude)
+
+
+def _initial_segments(field, x0, T, p, *, segments, steps):
+    """Segment start states along the guessed trajectory (x0 itself for single shooting)."""
+    if segments == 1:
+        return x0[None]
+    traj = orbit_trajectory(field, x0, T, p, steps=steps * segments, samples=segments)
+    return traj
+
+
+@eqx.filter_jit
+def _solve_orbit_jit(field, p, u0, x_ref, phase_value, *, n, segments, steps, phase_index, rtol, atol, max_steps,
+                     samples, trivial_amplitude):
+    return _solve_orbit(field, p, u0, x_ref, n=n, segments=segments, steps=steps, phase_index=phase_index,
+                        phase_value=phase_value, rtol=rtol, atol=atol, max_steps=max_steps, samples=samples,
+                        trivial_amplitude=trivial_amplitude)
