@@ -23,3 +23,9 @@ __all__ += ["BRANCH_STATUS", "BRANCH_COMPLETE", "BRANCH_PARAMETER_LIMIT", "BRANC
             "BRANCH_STEP_COLLAPSE", "BRANCH_NONFINITE", "BRANCH_START_FAILED", "pseudo_arclength", "Branch",
             "cycle_branch", "equilibrium_branch", "EVENTS", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
             "EVENT_AMPLITUDE_LIMIT", "EVENT_HOPF"]
+
+from jaxrail.stability.nonlinear.critical import (NCS_BRANCH_FAILED, NCS_FOLD, NCS_HOPF, NCS_NO_FOLD, NCS_NO_HOPF,
+                                                  NCS_STATUS, NonlinearCriticalSpeed, nonlinear_critical_speed)
+
+__all__ += ["NonlinearCriticalSpeed", "nonlinear_critical_speed", "NCS_STATUS", "NCS_FOLD", "NCS_HOPF",
+            "NCS_NO_HOPF", "NCS_BRANCH_FAILED", "NCS_NO_FOLD"]

@@ -70,20 +70,22 @@ def tangent(J: Float[Array, "N N1"], t_prev: Float[Array, " N1"], scale: Float[A
 
 
 def _corrector(G, w_pred, t, scale, *, rtol, atol, max_steps):
+    """Newton on (G(w), t·(w̃ − w̃*)); G returns (residual, aux)."""
     def H(w):
-        return jnp.concatenate([G(w), jnp.dot(t, (w - w_pred) / scale)[None]])
-    return newton(H, w_pred, rtol=rtol, atol=atol, max_steps=max_steps)
+        r, aux = G(w)
+        return jnp.concatenate([r, jnp.dot(t, (w - w_pred) / scale)[None]]), aux
+    return newton(H, w_pred, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=True)
 
 
-def pseudo_arclength(G: Callable[[Array], Array], w0: Float[Array, " N1"], t0: Float[Array, " N1"],
-                     J0: Float[Array, "N N1"], scale: Float[Array, " N1"], *, n_points: int, h0: float, h_min: float, h_max: float,
-                     p_bounds: tuple[float, float], monitor: Callable[[Array], Array] | None = None,
-                     monitor_limit: float = jnp.inf, rtol: float = 1e-9, atol: float = 1e-12, max_newton: int = 8,
+def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w0: Float[Array, " N1"], t0: Float[Array, " N1"],
+                     J0: Float[Array, "N N1"], m0: Float[Array, " m"], scale: Float[Array, " N1"], *, n_points: int,
+                     h0: float, h_min: float, h_max: float, p_bounds: tuple[float, float], monitor_limit: float = jnp.inf, rtol: float = 1e-9, atol: float = 1e-12, max_newton: int = 8,
                      fast_steps: int = 3, grow: float = 1.5, max_turn: float = 0.5,
                      max_attempts: int | None = None) -> ArclengthResult:
     """Continue the curve G(w) = 0 from the converged point w0 (Jacobian J0 = ∂G/∂w there)
-    along the scaled tangent t0.  ``monitor(w)`` returns a vector whose first entry is
-    compared with ``monitor_limit``; the vectors are kept per point.
+    along the scaled tangent t0.  G returns (residual, monitor): a vector per point whose
+    first entry is compared with ``monitor_limit`` (m0 is its value at w0); the monitor
+    vectors are kept per point (e.g. the amplitudes of a cycle).
 
     The parameter is the last component of w.  ``p_bounds`` is the parameter window; the
     branch ends when it leaves it, when ``monitor(w) > monitor_limit`` (the point that
@@ -92,7 +94,6 @@ def pseudo_arclength(G: Callable[[Array], Array], w0: Float[Array, " N1"], t0: F
     dtype = w0.dtype
     N1 = w0.shape[0]
     max_attempts = 4 * n_points if max_attempts is None else max_attempts
-    mon = monitor if monitor is not None else (lambda w: jnp.zeros((1,), dtype))
     lo, hi = p_bounds
     cos_turn = jnp.cos(max_turn)
 
@@ -100,7 +101,6 @@ def pseudo_arclength(G: Callable[[Array], Array], w0: Float[Array, " N1"], t0: F
     P = jnp.full((n_points, N1), jnp.nan, dtype).at[0].set(w0)
     Tn = jnp.full((n_points, N1), jnp.nan, dtype).at[0].set(t0)
     Js = jnp.full((n_points,) + J0.shape, jnp.nan, dtype).at[0].set(J0)
-    m0 = mon(w0)
     M = jnp.full((n_points,) + m0.shape, jnp.nan, dtype).at[0].set(m0)
     It = jnp.zeros((n_points,), jnp.int32)
 
@@ -115,9 +115,9 @@ def pseudo_arclength(G: Callable[[Array], Array], w0: Float[Array, " N1"], t0: F
         w_new = res.u
         J = res.jacobian[:-1]                      # ∂G/∂w at the solution to O(|Δw|)
         t_new = tangent(J, t, scale)
+        m_new = res.aux
         finite = jnp.all(jnp.isfinite(w_new)) & jnp.all(jnp.isfinite(J)) & jnp.all(jnp.isfinite(t_new))
         ok = (res.status == NEWTON_CONVERGED) & finite & (jnp.dot(t_new, t) > cos_turn)
-        m_new = mon(w_new)
         P2, Tn2, Js2, M2, It2 = P.at[k].set(w_new), Tn.at[k].set(t_new), Js.at[k].set(J), M.at[k].set(m_new), \
             It.at[k].set(res.iterations)
         p_new = w_new[-1]
@@ -141,7 +141,7 @@ def pseudo_arclength(G: Callable[[Array], Array], w0: Float[Array, " N1"], t0: F
     return ArclengthResult(points=P, tangents=Tn, jacobians=Js, monitor=M, iterations=It, count=k, status=status)
 
 
-def locate_fold(G: Callable[[Array], Array], w_a: Float[Array, " N1"], t_a: Float[Array, " N1"],
+def locate_fold(G: Callable[[Array], tuple[Array, Array]], w_a: Float[Array, " N1"], t_a: Float[Array, " N1"],
                 w_b: Float[Array, " N1"], scale: Float[Array, " N1"], *, iterations: int = 12, rtol: float = 1e-11,
                 atol: float = 1e-13, max_newton: int = 8):
     """The fold between consecutive branch points w_a (tangent t_a) and w_b whose tangents'
@@ -149,13 +149,14 @@ def locate_fold(G: Callable[[Array], Array], w_a: Float[Array, " N1"], t_a: Floa
     corrected point at arclength σ from w_a along t_a (one corrector per iteration; the
     first evaluates σ_b, the arclength of w_b).
 
-    Returns (w_fold, t_fold, J_fold, ok): the point, its scaled tangent (t_p ≈ 0), the
-    Jacobian ∂G/∂w there and whether the last corrector converged with |t_p| < 1e-8."""
+    Returns (w_fold, t_fold, J_fold, aux, ok): the point, its scaled tangent (t_p ≈ 0),
+    the Jacobian ∂G/∂w and G's aux there, and whether the last corrector converged with
+    |t_p| < 1e-8."""
     sigma_b = jnp.dot(t_a, (w_b - w_a) / scale)
     N1 = w_a.shape[0]
 
     def body(i, c):
-        s0, f0, s1, f1, w, t, J, conv = c
+        s0, f0, s1, f1, w, t, J, aux, conv = c
         sec = s1 - f1 * (s1 - s0) / jnp.where(f1 == f0, 1e-300, f1 - f0)
         sec = jnp.where(jnp.isfinite(sec), sec, 0.5 * (s0 + s1))
         s2 = jnp.where(i == 0, sigma_b, sec)
@@ -169,9 +170,10 @@ def locate_fold(G: Callable[[Array], Array], w_a: Float[Array, " N1"], t_a: Floa
         f0n = jnp.where(done, f0, jnp.where(first, f0, f1))
         keep = lambda old, new: jnp.where(done, old, new)
         return (s0n, f0n, keep(s1, s2), keep(f1, t2[-1]), keep(w, res.u), keep(t, t2), keep(J, J2),
-                keep(conv, ok2))
+                jax.tree.map(keep, aux, res.aux), keep(conv, ok2))
 
     z = jnp.zeros_like(sigma_b)
-    init = (z, t_a[-1], z, t_a[-1], w_a, t_a, jnp.zeros((N1 - 1, N1), w_a.dtype), jnp.zeros((), bool))
-    s0, f0, s1, f1, w, t, J, conv = jax.lax.fori_loop(0, iterations, body, init)
-    return w, t, J, conv & (jnp.abs(t[-1]) < 1e-8)
+    aux0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(G, w_a)[1])
+    init = (z, t_a[-1], z, t_a[-1], w_a, t_a, jnp.zeros((N1 - 1, N1), w_a.dtype), aux0, jnp.zeros((), bool))
+    s0, f0, s1, f1, w, t, J, aux, conv = jax.lax.fori_loop(0, iterations, body, init)
+    return w, t, J, aux, conv & (jnp.abs(t[-1]) < 1e-8)

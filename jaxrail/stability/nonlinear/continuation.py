@@ -29,7 +29,7 @@ from jaxrail.stability.nonlinear.arclength import (BRANCH_START_FAILED, BRANCH_S
 from jaxrail.stability.nonlinear.field import Field, SpeedField, ParameterField, as_field
 from jaxrail.stability.nonlinear.hopf import hopf_cycle_guess
 from jaxrail.stability.nonlinear.newton import NEWTON_CONVERGED, newton
-from jaxrail.stability.nonlinear.shooting import floquet, flow, monodromy, orbit_trajectory
+from jaxrail.stability.nonlinear.shooting import _initial_segments, cycle_residual_and_amplitudes, floquet, monodromy
 
 __all__ = ["Branch", "cycle_branch", "equilibrium_branch", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
            "EVENT_AMPLITUDE_LIMIT", "EVENT_HOPF", "EVENTS"]
@@ -135,7 +135,7 @@ def _defaults(field: Field):
 def cycle_branch(system, parameter, omega, x_eq, mode, *, p_bounds, n_points: int = 40, segments: int = 1,
                  steps: int = 128, amplitude_state=0, start_amplitude=None, amplitude_scale=None,
                  parameter_scale=None, amplitude_limit: float = np.inf, h0: float = 0.5, h_max: float = 4.0,
-                 h_min: float = 1e-4, max_folds: int = 4, samples: int = 128, track=None) -> Branch:
+                 h_min: float = 1e-4, max_folds: int = 4, track=None) -> Branch:
     """The branch of periodic orbits born at the Hopf point (parameter, ±iω, x_eq, q).
 
     Args:
@@ -156,7 +156,6 @@ def cycle_branch(system, parameter, omega, x_eq, mode, *, p_bounds, n_points: in
             the flange clearance [m]); the crossing is an `EVENT_AMPLITUDE_LIMIT`.
         h0, h_max, h_min: initial, largest and smallest arclength steps (scaled units).
         max_folds: folds refined (static).
-        samples: points per period for amplitudes.
 
     Returns:
         `Branch` (kind ``"cycle"``).  jit-able (the inputs may be traced) and vmap-safe.
@@ -169,12 +168,12 @@ def cycle_branch(system, parameter, omega, x_eq, mode, *, p_bounds, n_points: in
                          eps=start_amplitude if start_amplitude is not None else _defaults(field)[0],
                          amp_scale=amplitude_scale if amplitude_scale is not None else _defaults(field)[1],
                          p_scale=parameter_scale, amplitude_limit=float(amplitude_limit), h0=h0, h_max=h_max,
-                         h_min=h_min, max_folds=max_folds, samples=samples)
+                         h_min=h_min, max_folds=max_folds)
 
 
 @eqx.filter_jit
 def _cycle_branch(field, p_h, omega, x_eq, q, *, p_bounds, n_points, segments, steps, amp_idx, eps, amp_scale, p_scale,
-                  amplitude_limit, h0, h_max, h_min, max_folds, samples):
+                  amplitude_limit, h0, h_max, h_min, max_folds):
     n = x_eq.shape[0]
     dtype = x_eq.dtype
     qn = q / jnp.max(jnp.abs(q))
@@ -182,25 +181,24 @@ def _cycle_branch(field, p_h, omega, x_eq, q, *, p_bounds, n_points, segments, s
     return _cycle_branch_at(field, p_h, omega, x_eq, qn, k, p_bounds=p_bounds, n_points=n_points,
                             segments=segments, steps=steps, amp_idx=amp_idx, eps=eps, amp_scale=amp_scale,
                             p_scale=p_scale, amplitude_limit=amplitude_limit, h0=h0, h_max=h_max, h_min=h_min,
-                            max_folds=max_folds, samples=samples)
+                            max_folds=max_folds)
 
 
 def _cycle_branch_at(field, p_h, omega, x_eq, qn, k, *, p_bounds, n_points, segments, steps, amp_idx, eps, amp_scale,
-                     p_scale, amplitude_limit, h0, h_max, h_min, max_folds, samples):
+                     p_scale, amplitude_limit, h0, h_max, h_min, max_folds, return_fold_data=False):
     n = x_eq.shape[0]
     dtype = x_eq.dtype
-    # phase index must be static for the residual: select with a one-hot instead
-    G = _cycle_problem_dynamic(field, x_eq, k, n=n, segments=segments, steps=steps)
+    G = cycle_problem(field, x_eq, k, n=n, segments=segments, steps=steps, amp_idx=amp_idx)
     x0, T0, dirn = hopf_cycle_guess(x_eq, qn, omega, k, eps)
-    X0 = x0[None] if segments == 1 else orbit_trajectory(field, x0, T0, p_h, steps=steps * segments,
-                                                         samples=segments)
+    X0 = x0[None] if segments == 1 else _initial_segments(field, x0, T0, p_h, segments=segments, steps=steps)
     w_guess = jnp.concatenate([X0.reshape(-1), T0[None], p_h[None]])
     a = jnp.zeros_like(w_guess).at[:n].set(dirn / jnp.dot(dirn, dirn))
 
     def H_start(w):
-        return jnp.concatenate([G(w), (jnp.dot(a[:n], w[:n] - x_eq) - eps)[None]])
+        r, aux = G(w)
+        return jnp.concatenate([r, (jnp.dot(a[:n], w[:n] - x_eq) - eps)[None]]), aux
 
-    start = newton(H_start, w_guess, rtol=1e-11, atol=1e-14, max_steps=20)
+    start = newton(H_start, w_guess, rtol=1e-11, atol=1e-14, max_steps=20, has_aux=True)
     w0 = start.u
     start_jac = start.jacobian           # rows: G, then the amplitude condition
     s_state = amp_scale * jnp.maximum(jnp.abs(qn), 0.05)
@@ -208,18 +206,11 @@ def _cycle_branch_at(field, p_h, omega, x_eq, qn, k, *, p_bounds, n_points, segm
     ps = p_scale if p_scale is not None else jnp.maximum(0.05 * jnp.abs(p_h), 0.05)
     scale = jnp.concatenate([s_x, (T0 * 0.1)[None], jnp.asarray(ps, dtype)[None]])
     # tangent dw/dε: [J; a] t = [0; 1]
-    t_eps = _linalg.solve(start.jacobian, jnp.zeros((w0.shape[0],), dtype).at[-1].set(1.0))
+    t_eps = _linalg.solve(start_jac, jnp.zeros((w0.shape[0],), dtype).at[-1].set(1.0))
     t0 = t_eps / scale
     t0 = t0 / jnp.linalg.norm(t0)
-
-    def peak(w):
-        traj = orbit_trajectory(field, w[:n], w[-2], w[-1], steps=steps * segments, samples=samples)
-        return 0.5 * (jnp.max(traj, axis=0) - jnp.min(traj, axis=0))
-
-    # the amplitudes ride along as the monitor: (monitored, all states)
-    res = pseudo_arclength(G, w0, t0, start_jac[:-1], scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max,
-                           p_bounds=p_bounds, monitor=lambda w: (lambda a: jnp.concatenate([a[amp_idx][None], a]))(
-                               peak(w)), monitor_limit=amplitude_limit)
+    res = pseudo_arclength(G, w0, t0, start_jac[:-1], start.aux, scale, n_points=n_points, h0=h0, h_min=h_min,
+                           h_max=h_max, p_bounds=p_bounds, monitor_limit=amplitude_limit)
     start_ok = start.status == NEWTON_CONVERGED
     valid = (jnp.arange(n_points) < res.count) & start_ok
     amps = jnp.where(valid[:, None], res.monitor[:, 1:], jnp.nan)
@@ -232,37 +223,38 @@ def _cycle_branch_at(field, p_h, omega, x_eq, qn, k, *, p_bounds, n_points, segm
     t_p = res.tangents[:, -1]
     events = _interval_events(mu, trivial_mask, t_p, valid, amps[:, amp_idx], amplitude_limit)
     # folds
-    fold_iv = jnp.nonzero((events & EVENT_FOLD) > 0, size=max_folds, fill_value=0)[0]
-    has = ((events & EVENT_FOLD) > 0)[fold_iv] & (jnp.arange(max_folds) < jnp.sum((events & EVENT_FOLD) > 0))
+    is_fold = (events & EVENT_FOLD) > 0
+    fold_iv = jnp.nonzero(is_fold, size=max_folds, fill_value=0)[0]
+    has = is_fold[fold_iv] & (jnp.arange(max_folds) < jnp.sum(is_fold))
 
     def refine(i):
-        wf, tf, Jf, ok = locate_fold(G, res.points[i], res.tangents[i], res.points[i + 1], scale)
-        return wf, ok
+        return locate_fold(G, res.points[i], res.tangents[i], res.points[i + 1], scale)
 
-    wf, okf = jax.vmap(refine)(jnp.minimum(fold_iv, n_points - 2))
-    amp_f = jax.vmap(peak)(jnp.where(has[:, None], wf, w0[None]))[:, amp_idx]
+    wf, tf, Jf, auxf, okf = jax.vmap(refine)(jnp.minimum(fold_iv, n_points - 2))
+    amp_f = auxf[:, 0]
     folds = jnp.where(has, wf[:, -1], jnp.nan)
     P = res.points
     status = jnp.where(start_ok, res.status, BRANCH_START_FAILED).astype(jnp.int32)
-    return Branch(parameter=jnp.where(valid, P[:, -1], jnp.nan), period=jnp.where(valid, P[:, -2], jnp.nan),
-                  amplitude=amps[:, amp_idx], amplitudes=amps,
-                  states=jnp.where(valid[:, None], P[:, :n], jnp.nan), multipliers=mu, stable=stable, events=events,
-                  folds=folds, fold_amplitudes=jnp.where(has, amp_f, jnp.nan), fold_ok=has & okf,
-                  count=jnp.where(start_ok, res.count, 0).astype(jnp.int32), status=status, kind="cycle",
-                  amplitude_state=tuple(field.state_names)[amp_idx])
+    branch = Branch(parameter=jnp.where(valid, P[:, -1], jnp.nan), period=jnp.where(valid, P[:, -2], jnp.nan),
+                    amplitude=amps[:, amp_idx], amplitudes=amps,
+                    states=jnp.where(valid[:, None], P[:, :n], jnp.nan), multipliers=mu, stable=stable,
+                    events=events, folds=folds, fold_amplitudes=jnp.where(has, amp_f, jnp.nan), fold_ok=has & okf,
+                    count=jnp.where(start_ok, res.count, 0).astype(jnp.int32), status=status, kind="cycle",
+                    amplitude_state=tuple(field.state_names)[amp_idx])
+    if return_fold_data:
+        return branch, (wf, tf, Jf, scale)
+    return branch
 
 
-def _cycle_problem_dynamic(field, x_eq, k, *, n, segments, steps):
-    """G(w), w = (X, T, p): the shooting equations with the section x_k = x_eq,k (k may be traced:
-    one-hot selection)."""
-    e = (jnp.arange(n) == k).astype(x_eq.dtype)
+def cycle_problem(field, x_eq, k, *, n, segments, steps, amp_idx):
+    """G(w) = (shooting equations, (monitored amplitude, all amplitudes)) for w = (X, T, p),
+    with the section x_k = x_eq,k (k may be traced: one-hot selection)."""
+    sel = (jnp.arange(n) == k).astype(x_eq.dtype)
 
     def G(w):
-        X = w[:-2].reshape(segments, n)
-        T, p = w[-2], w[-1]
-        ends = jax.vmap(lambda x: flow(field, x, T / segments, p, steps=steps))(X)
-        r = ends - jnp.roll(X, -1, axis=0)
-        return jnp.concatenate([r.reshape(-1), jnp.dot(e, X[0] - x_eq)[None]])
+        r, amps = cycle_residual_and_amplitudes(field, w[:-1], w[-1], n=n, segments=segments, steps=steps,
+                                                phase_selector=sel, phase_value=jnp.dot(sel, x_eq))
+        return r, jnp.concatenate([amps[amp_idx][None], amps])
     return G
 
 
@@ -290,12 +282,13 @@ def equilibrium_branch(system, p_start, p_end, *, x0=None, n_points: int = 40, a
 @eqx.filter_jit
 def _equilibrium_branch(field, p0, x, direction, *, p_bounds, n_points, amp_idx, scale, h0, h_max, h_min):
     n = x.shape[0]
-    G = lambda w: field(w[:n], w[n])
+    G = lambda w: (field(w[:n], w[n]), jnp.zeros((1,), w.dtype))
     st = newton(lambda y: field(y, p0), x, rtol=1e-12, atol=1e-15, max_steps=30)
     w0 = jnp.concatenate([st.u, p0[None]])
     t0 = jnp.zeros_like(w0).at[-1].set(direction)
-    J0 = jax.jacfwd(G)(w0)
-    res = pseudo_arclength(G, w0, t0, J0, scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max, p_bounds=p_bounds)
+    J0 = jax.jacfwd(lambda w: G(w)[0])(w0)
+    res = pseudo_arclength(G, w0, t0, J0, jnp.zeros((1,), w0.dtype), scale, n_points=n_points, h0=h0, h_min=h_min,
+                           h_max=h_max, p_bounds=p_bounds)
     ok = st.status == NEWTON_CONVERGED
     valid = (jnp.arange(n_points) < res.count) & ok
     lam = jax.vmap(lambda J: _linalg.eigvals(J[:, :n]))(jnp.where(valid[:, None, None], res.jacobians,

@@ -135,48 +135,61 @@ class HopfPoint(eqx.Module):
 def _critical_eigen(field, x, p):
     A = jax.jacfwd(lambda y: field(y, p))(x)
     lam, V = _linalg.eig(A)
-    score = jnp.where(jnp.imag(lam) > 1e-9, jnp.real(lam), -jnp.inf)
+    score = jnp.where(jnp.imag(lam) > 1e-9 * jnp.maximum(jnp.abs(lam), 1.0), jnp.real(lam), -jnp.inf)
     k = jnp.argmax(score)
     return lam[k], V[:, k]
 
 
-def hopf_point(system, bracket, *, x_eq=None, track=None, tol: float = 1e-12, max_steps: int = 60) -> HopfPoint:
-    """The Hopf point of the equilibrium ``x_eq`` (default the field's equilibrium guess,
-    held fixed — exact for a symmetric vehicle on straight track) in ``bracket`` = (p_lo, p_hi),
-    where the critical complex pair's real part changes sign (Illinois regula falsi on
-    max Re λ over the complex eigenvalues; eager).  For vehicles, `jaxrail.stability.critical_speed`
-    is the tested linear path; this is the generic one for `Field` s."""
+def critical_real_part(field: Field, x, p) -> Float[Array, ""]:
+    """max Re λ over the complex eigenvalues (Im λ > 0) of ∂f/∂x at (x, p)."""
+    return jnp.real(_critical_eigen(field, x, p)[0])
+
+
+def hopf_point(system, bracket, *, x_eq=None, track=None, tol: float = 1e-13, iterations: int = 60) -> HopfPoint:
+    """The Hopf point of the equilibrium ``x_eq`` in ``bracket`` = (p_lo, p_hi): where the
+    critical complex pair's real part changes sign (Illinois regula falsi on max Re λ over
+    the complex eigenvalues).  ``x_eq`` (default the field's equilibrium guess at p_lo) is
+    held fixed — exact for a symmetric vehicle on straight track and for normal forms.
+    For vehicles `jaxrail.stability.critical_speed` is the tested linear path; this is
+    the generic one for any `Field`.  jit- and vmap-safe; ``converged`` is False when the
+    real part does not change sign in the bracket (the point is then NaN)."""
     field = as_field(system, track=track)
-    lo, hi = (float(bracket[0]), float(bracket[1]))
-    x = field.equilibrium_guess(jnp.asarray(lo)) if x_eq is None else jnp.asarray(x_eq)
-    g = jax.jit(lambda p: jnp.real(_critical_eigen(field, x, p)[0]))
-    flo, fhi = float(g(lo)), float(g(hi))
-    if not (flo < 0 < fhi or fhi < 0 < flo):
-        raise ValueError(f"hopf_point: the critical real part does not change sign in [{lo}, {hi}] "
-                         f"(Re λ = {flo:.3g}, {fhi:.3g}); widen the bracket")
-    side = 0
-    for _ in range(max_steps):
-        m = (lo * fhi - hi * flo) / (fhi - flo)
-        fm = float(g(m))
-        if abs(fm) < tol or abs(hi - lo) < tol * max(1.0, abs(m)):
-            lo = hi = m
-            break
-        if (fm < 0) == (flo < 0):
-            lo, flo = m, fm
-            if side == -1:
-                fhi *= 0.5
-            side = -1
-        else:
-            hi, fhi = m, fm
-            if side == 1:
-                flo *= 0.5
-            side = 1
-    p = jnp.asarray(0.5 * (lo + hi))
+    dtype = jnp.result_type(float)
+    lo, hi = jnp.asarray(bracket[0], dtype), jnp.asarray(bracket[1], dtype)
+    x = field.equilibrium_guess(lo) if x_eq is None else jnp.asarray(x_eq, dtype)
+    return _hopf_point(field, x, lo, hi, tol=tol, iterations=iterations)
+
+
+@eqx.filter_jit
+def _hopf_point(field, x, lo, hi, *, tol, iterations):
+    g = lambda p: critical_real_part(field, x, p)
+    flo, fhi = g(lo), g(hi)
+    sign_change = (flo < 0) & (fhi > 0) | (flo > 0) & (fhi < 0)
+
+    def body(i, c):
+        a, fa, b, fb, side, done = c
+        m = (a * fb - b * fa) / (fb - fa)
+        m = jnp.where(jnp.isfinite(m), m, 0.5 * (a + b))
+        fm = g(m)
+        same = (fm < 0) == (fa < 0)
+        a2 = jnp.where(same, m, a)
+        fa2 = jnp.where(same, fm, jnp.where(side == 1, 0.5 * fa, fa))
+        b2 = jnp.where(same, b, m)
+        fb2 = jnp.where(same, jnp.where(side == -1, 0.5 * fb, fb), fm)
+        side2 = jnp.where(same, -1, 1)
+        keep = lambda old, new: jnp.where(done, old, new)
+        done2 = done | (jnp.abs(fm) < tol) | (jnp.abs(b2 - a2) < tol * jnp.maximum(1.0, jnp.abs(m)))
+        return keep(a, a2), keep(fa, fa2), keep(b, b2), keep(fb, fb2), keep(side, side2), done2
+
+    a, fa, b, fb, _, _ = jax.lax.fori_loop(0, iterations, body, (lo, flo, hi, fhi, jnp.zeros((), jnp.int32),
+                                                                ~sign_change))
+    p = jnp.where(jnp.abs(fa) < jnp.abs(fb), a, b)
     lam, q = _critical_eigen(field, x, p)
     l1 = first_lyapunov_coefficient(field, p, x, q, jnp.imag(lam))
-    return HopfPoint(parameter=p, frequency=jnp.imag(lam) / (2 * np.pi), omega=jnp.imag(lam), x_eq=x,
-                     mode=q / jnp.linalg.norm(q), lyapunov=l1,
-                     converged=jnp.abs(jnp.real(lam)) <= 1e-8 * jnp.maximum(jnp.abs(lam), 1.0))
+    ok = sign_change & (jnp.abs(jnp.real(lam)) <= 1e-8 * jnp.maximum(jnp.abs(lam), 1.0))
+    nan = jnp.asarray(jnp.nan, p.dtype)
+    return HopfPoint(parameter=jnp.where(ok, p, nan), frequency=jnp.imag(lam) / (2 * jnp.pi), omega=jnp.imag(lam),
+                     x_eq=x, mode=q / jnp.linalg.norm(q), lyapunov=l1, converged=ok)
 
 
 def hopf_cycle_guess(x_eq, mode, omega, phase_index: int, amplitude):

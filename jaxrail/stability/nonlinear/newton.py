@@ -9,7 +9,7 @@ finite residual; the loop never raises, the outcome is a status.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -23,7 +23,7 @@ NEWTON_CONVERGED, NEWTON_MAX_STEPS, NEWTON_NONFINITE = 0, 1, 2
 
 
 class NewtonResult(NamedTuple):
-    """u: the last iterate; residual: max |H| and jacobian: ∂H/∂u (N, N), both at the
+    """u: the last iterate; residual: max |H|, jacobian: ∂H/∂u (N, N) and aux, all at the
     iterate *before* the last step (|Δu| below tolerance once converged, so the Jacobian
     is that of the solution to O(|Δu|)); iterations; status (0 converged, 1 step limit,
     2 non-finite — u is then the last finite iterate)."""
@@ -31,18 +31,30 @@ class NewtonResult(NamedTuple):
     u: Float[Array, " N"]
     residual: Float[Array, ""]
     jacobian: Float[Array, "N N"]
+    aux: Any
     iterations: Int[Array, ""]
     status: Int[Array, ""]
 
 
-def value_and_jacobian(H: Callable, u: Array) -> tuple[Array, Array]:
-    """(H(u), ∂H/∂u) from one `jax.jacfwd` pass."""
-    J, r = jax.jacfwd(lambda v: (H(v), H(v)), has_aux=True)(u)
+def value_and_jacobian(H: Callable, u: Array, has_aux: bool = False):
+    """(H(u), ∂H/∂u) — or (H(u), ∂H/∂u, aux) when H returns (value, aux) — from one
+    `jax.jacfwd` pass."""
+    if has_aux:
+        def both(v):
+            r, aux = H(v)
+            return r, (r, aux)
+        J, (r, aux) = jax.jacfwd(both, has_aux=True)(u)
+        return r, J, aux
+
+    def both(v):
+        r = H(v)
+        return r, r
+    J, r = jax.jacfwd(both, has_aux=True)(u)
     return r, J
 
 
 def newton(H: Callable[[Array], Array], u0: Float[Array, " N"], *, rtol: float = 1e-10, atol: float = 1e-12,
-           max_steps: int = 12, max_step: Array | None = None) -> NewtonResult:
+           max_steps: int = 12, max_step: Array | None = None, has_aux: bool = False) -> NewtonResult:
     """Solve H(u) = 0 from u0.
 
     Args:
@@ -52,20 +64,23 @@ def newton(H: Callable[[Array], Array], u0: Float[Array, " N"], *, rtol: float =
         max_steps: Newton step limit (static).
         max_step: optional per-component bound on |Δu| (N,): a longer step is scaled
             down as a whole (a damped Newton step far from the solution).
+        has_aux: H returns (residual, aux); aux of the last evaluation is returned.
 
     Returns:
         `NewtonResult`.  jit- and vmap-safe; never raises.
     """
     u0 = jnp.asarray(u0)
     N = u0.shape[0]
+    Ha = H if has_aux else (lambda v: (H(v), jnp.zeros((), u0.dtype)))
+    aux0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(Ha, u0)[1])
 
     def cond(c):
-        u, r, J, k, done, status = c
+        u, r, J, aux, k, done, status = c
         return (~done) & (k < max_steps)
 
     def body(c):
-        u, r, J, k, done, status = c
-        r, J = value_and_jacobian(H, u)            # the only trace of H (keeps compiles small)
+        u, r, J, aux, k, done, status = c
+        r, J, aux = value_and_jacobian(Ha, u, True)    # the only trace of H (keeps compiles small)
         du = -_linalg.solve(J, r)
         if max_step is not None:
             ratio = jnp.max(jnp.abs(du) / max_step)
@@ -74,9 +89,9 @@ def newton(H: Callable[[Array], Array], u0: Float[Array, " N"], *, rtol: float =
         u_new = jnp.where(finite, u + du, u)
         small = finite & jnp.all(jnp.abs(du) <= atol + rtol * jnp.abs(u_new))
         status = jnp.where(~finite, NEWTON_NONFINITE, jnp.where(small, NEWTON_CONVERGED, NEWTON_MAX_STEPS))
-        return u_new, r, J, k + 1, small | ~finite, status.astype(jnp.int32)
+        return u_new, r, J, aux, k + 1, small | ~finite, status.astype(jnp.int32)
 
-    init = (u0, jnp.zeros((N,), u0.dtype), jnp.zeros((N, N), u0.dtype), jnp.zeros((), jnp.int32),
+    init = (u0, jnp.zeros((N,), u0.dtype), jnp.zeros((N, N), u0.dtype), aux0, jnp.zeros((), jnp.int32),
             jnp.zeros((), bool), jnp.full((), NEWTON_MAX_STEPS, jnp.int32))
-    u, r, J, k, _, status = jax.lax.while_loop(cond, body, init)
-    return NewtonResult(u=u, residual=jnp.max(jnp.abs(r)), jacobian=J, iterations=k, status=status)
+    u, r, J, aux, k, _, status = jax.lax.while_loop(cond, body, init)
+    return NewtonResult(u=u, residual=jnp.max(jnp.abs(r)), jacobian=J, aux=aux, iterations=k, status=status)

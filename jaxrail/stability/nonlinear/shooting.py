@@ -29,7 +29,8 @@ from jaxrail import _linalg
 from jaxrail.stability.nonlinear.field import Field, as_field
 from jaxrail.stability.nonlinear.newton import NEWTON_CONVERGED, NEWTON_NONFINITE, newton
 
-__all__ = ["PeriodicOrbit", "periodic_orbit", "flow", "orbit_trajectory", "cycle_residual", "floquet",
+__all__ = ["PeriodicOrbit", "periodic_orbit", "flow", "orbit_trajectory", "cycle_residual",
+           "cycle_residual_and_amplitudes", "peak_values", "floquet",
            "guess_from_trajectory", "ORBIT_STATUS", "ORBIT_CONVERGED", "ORBIT_NOT_CONVERGED", "ORBIT_NONFINITE",
            "ORBIT_TRIVIAL"]
 
@@ -39,39 +40,79 @@ ORBIT_STATUS = {ORBIT_CONVERGED: "converged", ORBIT_NOT_CONVERGED: "Newton did n
                 ORBIT_TRIVIAL: "collapsed onto the equilibrium (no cycle)"}
 
 
-def flow(field: Field, x0: Float[Array, " n"], tau: Float[Array, ""], p: Float[Array, ""], *, steps: int,
-         adjoint: diffrax.AbstractAdjoint | None = None) -> Float[Array, " n"]:
-    """x(τ) of ẋ = f(x, p), x(0) = x0, with ``steps`` fixed Tsit5 steps (dx/ds = τ f, s ∈ [0, 1]).
-
-    ``adjoint`` defaults to `diffrax.ForwardMode` (forward-mode autodiff: `jax.jacfwd`,
-    `jax.jvp`); pass `diffrax.RecursiveCheckpointAdjoint()` for reverse mode."""
+def _flow_with_states(field: Field, x0, tau, p, steps: int, scan_kind: str = "lax"):
+    """(x(τ), the states after each of the ``steps`` steps (steps, n)) of ẋ = f(x, p):
+    ``steps`` fixed Tsit5 steps of dx/ds = τ f(x, p) on s ∈ [0, 1], taken with diffrax's
+    `Tsit5.step` inside a `jax.lax.scan` (far cheaper to compile than an adaptive-solve
+    loop).  ``scan_kind`` is the stage loop's: ``"lax"`` (forward mode; the fastest) or
+    ``"bounded"`` (forward and reverse mode)."""
     term = diffrax.ODETerm(lambda s, x, a: a[0] * field(x, a[1]))
-    sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), 0.0, 1.0, 1.0 / steps, x0, args=(tau, p),
-                              stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
-                              max_steps=steps + 2, adjoint=adjoint if adjoint is not None else diffrax.ForwardMode(),
-                              throw=False)
-    return sol.ys[-1]
+    solver = diffrax.Tsit5(scan_kind=scan_kind)
+    h = 1.0 / steps
+    args = (tau, p)
+    zero = jnp.zeros((), x0.dtype)
+    state = solver.init(term, zero, zero + h, x0, args)
+
+    def step(carry, i):
+        x, st = carry
+        t0 = i * h
+        x1, _, _, st1, _ = solver.step(term, t0, t0 + h, x, args, st, made_jump=False)
+        return (x1, st1), x1
+
+    (x_end, _), xs = jax.lax.scan(step, (x0, state), jnp.arange(steps, dtype=x0.dtype))
+    return x_end, xs
 
 
-def orbit_trajectory(field: Field, x0, period, p, *, steps: int, samples: int = 256) -> Float[Array, "samples n"]:
-    """States at ``samples`` equally spaced times over one period from x0 (same steps as the
-    shooting flow; the samples exclude t = T)."""
-    term = diffrax.ODETerm(lambda s, x, a: a[0] * field(x, a[1]))
-    ts = jnp.arange(samples) / samples
-    sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), 0.0, 1.0, 1.0 / steps, x0, args=(period, p),
-                              stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(ts=ts),
-                              max_steps=steps + 2, throw=False)
-    return sol.ys
+def flow(field: Field, x0: Float[Array, " n"], tau: Float[Array, ""], p: Float[Array, ""], *,
+         steps: int, reverse_mode: bool = False) -> Float[Array, " n"]:
+    """x(τ) of ẋ = f(x, p), x(0) = x0, with ``steps`` fixed Tsit5 steps (see
+    `_flow_with_states`); ``reverse_mode=True`` makes it differentiable by `jax.vjp`."""
+    return _flow_with_states(field, x0, tau, p, steps, "bounded" if reverse_mode else "lax")[0]
+
+
+def peak_values(xs: Float[Array, "m n"]) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
+    """(max, min) of every column of a periodic sample (m equally spaced points of one
+    period), refined by the parabola through the extreme sample and its two neighbours
+    (error O(h⁴) for a smooth orbit instead of the O(h²) of the raw samples)."""
+    def refine(y, sign):
+        z = sign * y
+        i = jnp.argmax(z)
+        m = y.shape[0]
+        a, b, c = z[(i - 1) % m], z[i], z[(i + 1) % m]
+        den = a - 2 * b + c
+        off = jnp.where(den < 0, 0.5 * (a - c) / jnp.where(den < 0, den, -1.0), 0.0)
+        return sign * (b - 0.25 * (a - c) * off)
+    mx = jax.vmap(lambda y: refine(y, 1.0), in_axes=1)(xs)
+    mn = jax.vmap(lambda y: refine(y, -1.0), in_axes=1)(xs)
+    return mx, mn
+
+
+def orbit_trajectory(field: Field, x0, period, p, *, steps: int) -> Float[Array, "steps n"]:
+    """States after each of the ``steps`` equal steps over one period from x0 (the last
+    one is x(T) ≈ x0 on a converged orbit)."""
+    return _flow_with_states(field, x0, period, p, steps)[1]
+
+
+def cycle_residual_and_amplitudes(field: Field, u, p, *, n: int, segments: int, steps: int, phase_selector,
+                                  phase_value):
+    """(the m·n + 1 shooting equations for u = (X_0 … X_{m−1}, T), half peak-to-peak of
+    every state over the orbit (n,)).  ``phase_selector`` (n,) picks the section state
+    (a one-hot vector, so that the index may be traced)."""
+    X = u[:-1].reshape(segments, n)
+    T = u[-1]
+    ends, xs = jax.vmap(lambda x: _flow_with_states(field, x, T / segments, p, steps))(X)
+    r = ends - jnp.roll(X, -1, axis=0)
+    mx, mn = peak_values(xs.reshape(segments * steps, n))
+    res = jnp.concatenate([r.reshape(-1), (jnp.dot(phase_selector, X[0]) - phase_value)[None]])
+    return res, 0.5 * (mx - mn)
 
 
 def cycle_residual(field: Field, u: Float[Array, " N"], p, *, n: int, segments: int, steps: int, phase_index: int,
-                   phase_value, adjoint=None) -> Float[Array, " N"]:
+                   phase_value) -> Float[Array, " N"]:
     """The m·n + 1 shooting equations for u = (X_0 … X_{m−1}, T) (module docstring)."""
-    X = u[:-1].reshape(segments, n)
-    T = u[-1]
-    ends = jax.vmap(lambda x: flow(field, x, T / segments, p, steps=steps, adjoint=adjoint))(X)
-    r = ends - jnp.roll(X, -1, axis=0)
-    return jnp.concatenate([r.reshape(-1), (X[0, phase_index] - phase_value)[None]])
+    sel = (jnp.arange(n) == phase_index).astype(u.dtype)
+    return cycle_residual_and_amplitudes(field, u, p, n=n, segments=segments, steps=steps, phase_selector=sel,
+                                         phase_value=phase_value)[0]
 
 
 def monodromy(J: Float[Array, "N N"], n: int, segments: int) -> Float[Array, "n n"]:
@@ -185,24 +226,25 @@ def guess_from_trajectory(ts, xs, state_index: int, *, tail: float | None = None
 
 
 def _solve_orbit(field, p, u0, x_ref, *, n, segments, steps, phase_index, phase_value, rtol, atol, max_steps,
-                 samples, trivial_amplitude):
-    H = lambda u: cycle_residual(field, u, p, n=n, segments=segments, steps=steps, phase_index=phase_index,
-                                 phase_value=phase_value)
-    res = newton(H, u0, rtol=rtol, atol=atol, max_steps=max_steps)
+                 trivial_amplitude):
+    sel = (jnp.arange(n) == phase_index).astype(u0.dtype)
+    H = lambda u: cycle_residual_and_amplitudes(field, u, p, n=n, segments=segments, steps=steps,
+                                                phase_selector=sel, phase_value=phase_value)
+    res = newton(H, u0, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=True)
     return orbit_from_solution(field, p, res.u, res.jacobian, res.residual, res.iterations, res.status, x_ref,
-                               n=n, segments=segments, steps=steps, samples=samples,
-                               trivial_amplitude=trivial_amplitude)
+                               n=n, segments=segments, steps=steps, trivial_amplitude=trivial_amplitude)
 
 
-def orbit_from_solution(field, p, u, J, residual, iterations, newton_status, x_ref, *, n, segments, steps, samples,
+def orbit_from_solution(field, p, u, J, residual, iterations, newton_status, x_ref, *, n, segments, steps,
                         trivial_amplitude) -> PeriodicOrbit:
     """Assemble a `PeriodicOrbit` from converged shooting unknowns and their Jacobian."""
     X = u[:-1].reshape(segments, n)
     T = u[-1]
     mu, trivial, mmax = floquet(monodromy(J, n, segments))
-    traj = orbit_trajectory(field, X[0], T, p, steps=steps * segments, samples=samples)
-    amps = 0.5 * (jnp.max(traj, axis=0) - jnp.min(traj, axis=0))
-    peak = jnp.max(jnp.abs(traj - x_ref), axis=0)
+    traj = orbit_trajectory(field, X[0], T, p, steps=steps * segments)
+    mx, mn = peak_values(traj)
+    amps = 0.5 * (mx - mn)
+    peak = jnp.maximum(jnp.abs(mx - x_ref), jnp.abs(mn - x_ref))
     finite = jnp.all(jnp.isfinite(u)) & jnp.isfinite(residual) & jnp.all(jnp.isfinite(amps)) & (T > 0)
     trivial_orbit = jnp.max(amps) < trivial_amplitude
     status = jnp.where(~finite | (newton_status == NEWTON_NONFINITE), ORBIT_NONFINITE,
@@ -222,7 +264,7 @@ def default_phase_index(field: Field, x0, p) -> int:
 
 def periodic_orbit(system, parameter, guess, *, segments: int = 1, steps: int = 256, phase_index: int | str | None = None,
                    phase_value=None, x_ref=None, track=None, rtol: float = 1e-10, atol: float = 1e-13, max_steps: int = 16,
-                   samples: int = 256, trivial_amplitude: float = 1e-9) -> PeriodicOrbit:
+                   trivial_amplitude: float = 1e-9) -> PeriodicOrbit:
     """A periodic orbit of ``system`` at parameter ``parameter`` by single or multiple shooting.
 
     Args:
@@ -239,7 +281,6 @@ def periodic_orbit(system, parameter, guess, *, segments: int = 1, steps: int = 
         x_ref: reference state of `PeriodicOrbit.peak` (default the field's equilibrium
             guess, i.e. the centred vehicle).
         rtol, atol, max_steps: Newton settings.
-        samples: points per period for the amplitudes.
         trivial_amplitude: an orbit whose largest half peak-to-peak is below this is
             reported as `ORBIT_TRIVIAL` (Newton fell onto the equilibrium).
 
@@ -269,7 +310,7 @@ def periodic_orbit(system, parameter, guess, *, segments: int = 1, steps: int = 
     X = _initial_segments(field, x0, T, p, segments=segments, steps=steps)
     u0 = jnp.concatenate([X.reshape(-1), T[None]])
     return _solve_orbit_jit(field, p, u0, x_ref, phase_value, n=n, segments=segments, steps=steps,
-                            phase_index=int(phase_index), rtol=rtol, atol=atol, max_steps=max_steps, samples=samples,
+                            phase_index=int(phase_index), rtol=rtol, atol=atol, max_steps=max_steps,
                             trivial_amplitude=trivial_amplitude)
 
 
@@ -277,13 +318,14 @@ def _initial_segments(field, x0, T, p, *, segments, steps):
     """Segment start states along the guessed trajectory (x0 itself for single shooting)."""
     if segments == 1:
         return x0[None]
-    traj = orbit_trajectory(field, x0, T, p, steps=steps * segments, samples=segments)
-    return traj
+    k = max(1, steps // 8)
+    traj = orbit_trajectory(field, x0, T, p, steps=segments * k)
+    return jnp.concatenate([x0[None], traj[k - 1::k][:segments - 1]], axis=0)
 
 
 @eqx.filter_jit
 def _solve_orbit_jit(field, p, u0, x_ref, phase_value, *, n, segments, steps, phase_index, rtol, atol, max_steps,
-                     samples, trivial_amplitude):
+                     trivial_amplitude):
     return _solve_orbit(field, p, u0, x_ref, n=n, segments=segments, steps=steps, phase_index=phase_index,
-                        phase_value=phase_value, rtol=rtol, atol=atol, max_steps=max_steps, samples=samples,
+                        phase_value=phase_value, rtol=rtol, atol=atol, max_steps=max_steps,
                         trivial_amplitude=trivial_amplitude)
