@@ -125,6 +125,19 @@ def _interval_events(multipliers, trivial_mask, t_p, valid, amp, amplitude_limit
     return jnp.concatenate([ev, jnp.zeros((1,), ev.dtype)]).astype(jnp.int32)
 
 
+def dynamic_options(field, p_bounds, start_amplitude, amplitude_scale, parameter_scale, amplitude_limit, h0, h_max,
+                    h_min) -> dict:
+    """The branch's numerical settings as arrays (traced, so that changing one does not
+    recompile), with the defaults of `_defaults` filled in."""
+    dt = jnp.result_type(float)
+    eps0, scale0 = _defaults(field)
+    a = lambda v: jnp.asarray(v, dt)
+    return dict(p_bounds=(a(p_bounds[0]), a(p_bounds[1])), eps=a(eps0 if start_amplitude is None else start_amplitude),
+                amp_scale=a(scale0 if amplitude_scale is None else amplitude_scale),
+                p_scale=None if parameter_scale is None else a(parameter_scale), amplitude_limit=a(amplitude_limit),
+                h0=a(h0), h_max=a(h_max), h_min=a(h_min))
+
+
 def _defaults(field: Field):
     """(start amplitude ε, amplitude scale) in state units: 0.1 mm and 2 mm for vehicles."""
     if isinstance(field, (SpeedField, ParameterField)):
@@ -162,13 +175,10 @@ def cycle_branch(system, parameter, omega, x_eq, mode, *, p_bounds, n_points: in
     """
     field = as_field(system, track=track)
     return _cycle_branch(field, jnp.asarray(parameter, dtype=jnp.result_type(float)), jnp.asarray(omega),
-                         jnp.asarray(x_eq), jnp.asarray(mode), p_bounds=tuple(map(float, p_bounds)),
-                         n_points=n_points, segments=segments, steps=steps,
-                         amp_idx=_state_index(field, amplitude_state),
-                         eps=start_amplitude if start_amplitude is not None else _defaults(field)[0],
-                         amp_scale=amplitude_scale if amplitude_scale is not None else _defaults(field)[1],
-                         p_scale=parameter_scale, amplitude_limit=float(amplitude_limit), h0=h0, h_max=h_max,
-                         h_min=h_min, max_folds=max_folds)
+                         jnp.asarray(x_eq), jnp.asarray(mode), n_points=n_points, segments=segments, steps=steps,
+                         amp_idx=_state_index(field, amplitude_state), max_folds=max_folds,
+                         **dynamic_options(field, p_bounds, start_amplitude, amplitude_scale, parameter_scale,
+                                           amplitude_limit, h0, h_max, h_min))
 
 
 @eqx.filter_jit

@@ -26,7 +26,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxrail import _linalg
-from jaxrail.stability.nonlinear.continuation import Branch, _cycle_branch_at, _defaults, _state_index
+from jaxrail.stability.nonlinear.continuation import Branch, _cycle_branch_at, _state_index, dynamic_options
 from jaxrail.stability.nonlinear.field import Field, SpeedField, as_field
 from jaxrail.stability.nonlinear.hopf import _critical_eigen, _hopf_point, first_lyapunov_coefficient
 from jaxrail.stability.nonlinear.shooting import flow
@@ -125,23 +125,21 @@ def nonlinear_critical_speed(system, *, bracket, p_bounds=None, x_eq=None, n_poi
     if p_bounds is None:
         p_bounds = (0.2 * lo if lo > 0 else lo - (hi - lo), 1.5 * hi if hi > 0 else hi + (hi - lo))
     x = field.equilibrium_guess(jnp.asarray(lo, dtype)) if x_eq is None else jnp.asarray(x_eq, dtype)
-    eps0, scale0 = _defaults(field)
-    opts = dict(p_bounds=tuple(map(float, p_bounds)), n_points=n_points, segments=segments, steps=steps,
-                amp_idx=_state_index(field, amplitude_state),
-                eps=start_amplitude if start_amplitude is not None else eps0,
-                amp_scale=amplitude_scale if amplitude_scale is not None else scale0, p_scale=parameter_scale,
-                amplitude_limit=float(amplitude_limit), h0=h0, h_max=h_max, h_min=h_min, max_folds=max_folds)
-    return _ncs(field, x, (lo, hi), opts, dict(linear_kwargs or {}))
+    static = dict(n_points=n_points, segments=segments, steps=steps, amp_idx=_state_index(field, amplitude_state),
+                  max_folds=max_folds)
+    dynamic = dynamic_options(field, p_bounds, start_amplitude, amplitude_scale, parameter_scale, amplitude_limit, h0,
+                              h_max, h_min)
+    return _ncs(field, x, (lo, hi), static, dynamic, dict(linear_kwargs or {}))
 
 
-def _ncs_primal(field, x, bracket, opts, linear_kwargs):
+def _ncs_primal(field, x, bracket, static, dynamic, linear_kwargs):
     """Everything, without gradients; also the data the implicit gradient needs."""
     p_h, omega, q, hopf_ok = _hopf_of(field, bracket, x, linear_kwargs)
     p_h = jnp.where(hopf_ok, p_h, 0.5 * (bracket[0] + bracket[1]))
     n = x.shape[0]
     qn = q / jnp.max(jnp.abs(q))
     k = jnp.argmax(jnp.abs(qn[: max(1, n // 2)]))
-    br, fold_data = _cycle_branch_at(field, p_h, omega, x, qn, k, return_fold_data=True, **opts)
+    br, fold_data = _cycle_branch_at(field, p_h, omega, x, qn, k, return_fold_data=True, **static, **dynamic)
     l1 = first_lyapunov_coefficient(field, p_h, x, q, omega)
     nvalid = br.count
     second = jnp.where(nvalid > 1, br.parameter[1], jnp.nan)
@@ -171,35 +169,45 @@ def _ncs_primal(field, x, bracket, opts, linear_kwargs):
     return res, (w_star, t_star, J_star, k, p_h, q, omega)
 
 
-def _ncs(field, x, bracket, opts, linear_kwargs):
+def _ncs(field, x, bracket, opts, dynamic, linear_kwargs):
     params, static = eqx.partition(field, eqx.is_inexact_array)
 
     @jax.custom_vjp
-    def speed_of(params):
-        return _ncs_jit(eqx.combine(params, static), x, bracket, opts, linear_kwargs)[0].speed
+    def result_of(params):
+        return _ncs_jit(eqx.combine(params, static), x, bracket, opts, dynamic, linear_kwargs)[0]
 
     def fwd(params):
-        res, aux = _ncs_jit(eqx.combine(params, static), x, bracket, opts, linear_kwargs)
-        return res.speed, (params, res.status, aux)
+        res, aux = _ncs_jit(eqx.combine(params, static), x, bracket, opts, dynamic, linear_kwargs)
+        return res, (params, res.status, aux)
 
-    def bwd(residuals, g):
+    def bwd(residuals, g_res):
+        g = g_res.speed                      # only the speed carries a gradient
         params, status, (w_star, t_star, J_star, k, p_h, q, omega) = residuals
-        gf = _fold_cotangent(params, static, x, w_star, t_star, J_star, k, opts)
-        gh = _hopf_cotangent(params, static, x, p_h)
+        gf = _fold_cotangent_jit(params, static, x, w_star, t_star, J_star, k, opts)
+        gh = _hopf_cotangent_jit(params, static, x, p_h)
         use_fold = status == NCS_FOLD
         use_hopf = status == NCS_HOPF
         out = jax.tree.map(lambda a, b: g * jnp.where(use_fold, a, jnp.where(use_hopf, b, jnp.zeros_like(a))), gf, gh)
         return (out,)
 
-    speed_of.defvjp(fwd, bwd)
-    res, _ = _ncs_jit(field, x, bracket, opts, linear_kwargs)
-    return eqx.tree_at(lambda r: r.speed, res, speed_of(params))
+    result_of.defvjp(fwd, bwd)
+    return result_of(params)
 
 
 @eqx.filter_jit
-def _ncs_jit(field, x, bracket, opts, linear_kwargs):
+def _ncs_jit(field, x, bracket, opts, dynamic, linear_kwargs):
     field = jax.lax.stop_gradient(field)
-    return _ncs_primal(field, x, bracket, opts, linear_kwargs)
+    return _ncs_primal(field, x, bracket, opts, dynamic, linear_kwargs)
+
+
+@eqx.filter_jit
+def _fold_cotangent_jit(params, static, x, w_star, t_star, J_star, k, opts):
+    return _fold_cotangent(params, static, x, w_star, t_star, J_star, k, opts)
+
+
+@eqx.filter_jit
+def _hopf_cotangent_jit(params, static, x, p_h):
+    return _hopf_cotangent(params, static, x, p_h)
 
 
 def _fold_cotangent(params, static, x, w_star, t_star, J_star, k, opts):
