@@ -13,8 +13,8 @@ below cos(max_turn)), is retried with h/2; below ``h_min`` the branch stops with
 `BRANCH_STEP_COLLAPSE`.  The whole loop is one `jax.lax.while_loop`, so a branch is
 jit-able and a population of branches is one `jax.vmap`.
 
-Folds (limit points) are where the p component of the tangent changes sign; `locate_fold`
-refines one by the secant method on that component along the arclength.
+Folds (limit points) are where the p component of the tangent changes sign; each is
+refined by the secant method on that component along the arclength.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from jaxtyping import Array, Float, Int
 from jaxrail import _linalg
 from jaxrail.stability.nonlinear.newton import NEWTON_CONVERGED, newton
 
-__all__ = ["ArclengthResult", "pseudo_arclength", "tangent", "locate_fold", "BRANCH_STATUS", "BRANCH_COMPLETE",
+__all__ = ["ArclengthResult", "pseudo_arclength", "tangent", "BRANCH_STATUS", "BRANCH_COMPLETE",
            "BRANCH_PARAMETER_LIMIT", "BRANCH_MONITOR_LIMIT", "BRANCH_STEP_COLLAPSE", "BRANCH_NONFINITE",
            "BRANCH_START_FAILED"]
 
@@ -47,15 +47,23 @@ BRANCH_STATUS = {
 class ArclengthResult(NamedTuple):
     """points (n_points, N+1) unscaled (NaN past ``count``); tangents (n_points, N+1)
     scaled unit tangents; jacobians (n_points, N, N+1) ∂G/∂w (unscaled); monitor
-    (n_points, m); iterations (n_points,); count (accepted points); status."""
+    (n_points, m); iterations (n_points,); count (accepted points); status; and the
+    refined folds: fold_points (F, N+1), fold_tangents (F, N+1) scaled, fold_jacobians
+    (F, N, N+1), fold_monitor (F, m), fold_ok (F,), fold_count."""
 
     points: Float[Array, "K N1"]
     tangents: Float[Array, "K N1"]
     jacobians: Float[Array, "K N N1"]
-    monitor: Float[Array, " K"]
+    monitor: Float[Array, "K m"]
     iterations: Int[Array, " K"]
     count: Int[Array, ""]
     status: Int[Array, ""]
+    fold_points: Float[Array, "F N1"]
+    fold_tangents: Float[Array, "F N1"]
+    fold_jacobians: Float[Array, "F N N1"]
+    fold_monitor: Float[Array, "F m"]
+    fold_ok: Array
+    fold_count: Int[Array, ""]
 
 
 def tangent(J: Float[Array, "N N1"], t_prev: Float[Array, " N1"], scale: Float[Array, " N1"]) -> Float[Array, " N1"]:
@@ -77,103 +85,147 @@ def _corrector(G, w_pred, t, scale, *, rtol, atol, max_steps):
     return newton(H, w_pred, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=True)
 
 
-def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w0: Float[Array, " N1"], t0: Float[Array, " N1"],
-                     J0: Float[Array, "N N1"], m0: Float[Array, " m"], scale: Float[Array, " N1"], *, n_points: int,
-                     h0: float, h_min: float, h_max: float, p_bounds: tuple[float, float], monitor_limit: float = jnp.inf, rtol: float = 1e-9, atol: float = 1e-12, max_newton: int = 8,
-                     fast_steps: int = 3, grow: float = 1.5, max_turn: float = 0.5,
-                     max_attempts: int | None = None) -> ArclengthResult:
-    """Continue the curve G(w) = 0 from the converged point w0 (Jacobian J0 = ∂G/∂w there)
-    along the scaled tangent t0.  G returns (residual, monitor): a vector per point whose
-    first entry is compared with ``monitor_limit`` (m0 is its value at w0); the monitor
-    vectors are kept per point (e.g. the amplitudes of a cycle).
+_START, _CONTINUE, _FOLD = 0, 1, 2
 
-    The parameter is the last component of w.  ``p_bounds`` is the parameter window; the
-    branch ends when it leaves it, when ``monitor(w) > monitor_limit`` (the point that
-    crosses is kept), after ``n_points`` points (w0 included) or on a failure (status).
+
+def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[Array, " N1"],
+                     t_start: Float[Array, " N1"], scale: Float[Array, " N1"], *, n_points: int, h0, h_min, h_max,
+                     p_bounds, monitor_limit=jnp.inf, max_folds: int = 4, fold_iterations: int = 10,
+                     rtol: float = 1e-9, atol: float = 1e-12, max_newton: int = 8, fast_steps: int = 3,
+                     grow: float = 1.5, max_turn: float = 0.5, max_attempts: int | None = None) -> ArclengthResult:
+    """Start, continue and refine the folds of the curve G(w) = 0, with one corrector.
+
+    G returns (residual (N,), monitor (m,)); the monitor's first entry is compared with
+    ``monitor_limit`` (e.g. an amplitude), and the monitor vectors are kept per point.
+    The parameter is the last component of w.
+
+    1. **Start**: the corrector with the linear condition t_start·(w̃ − w̃_guess) = 0 (e.g.
+       a fixed amplitude of the first cycle, or a fixed parameter), from ``w_guess``; the
+       first tangent is the null vector of [∂G/∂w̃; t_startᵀ], along t_start.
+    2. **Continue** (module docstring), until ``n_points`` points, the parameter window
+       ``p_bounds``, the monitor limit, or a failure (status).
+    3. **Folds**: when the tangent's p component changes sign between two accepted points,
+       the next ``fold_iterations`` corrector solves are secant iterations on t_p along
+       the arclength from the first of them (one corrector each, the first at the
+       arclength of the second point); then the continuation resumes.  At most ``max_folds`` folds are refined.
+
+    The three phases share one corrector call inside one `jax.lax.while_loop`, so the
+    model's rhs (and its forward-mode Jacobian through the flow) is traced and compiled
+    once.  jit-able and vmap-safe.
     """
-    dtype = w0.dtype
-    N1 = w0.shape[0]
-    max_attempts = 4 * n_points if max_attempts is None else max_attempts
+    dtype = w_guess.dtype
+    N1 = w_guess.shape[0]
+    max_attempts = 4 * n_points + (fold_iterations + 1) * max_folds + 1 if max_attempts is None else max_attempts
     lo, hi = p_bounds
     cos_turn = jnp.cos(max_turn)
-
-    t0 = tangent(J0, t0 / jnp.linalg.norm(t0), scale)
-    P = jnp.full((n_points, N1), jnp.nan, dtype).at[0].set(w0)
-    Tn = jnp.full((n_points, N1), jnp.nan, dtype).at[0].set(t0)
-    Js = jnp.full((n_points,) + J0.shape, jnp.nan, dtype).at[0].set(J0)
-    M = jnp.full((n_points,) + m0.shape, jnp.nan, dtype).at[0].set(m0)
-    It = jnp.zeros((n_points,), jnp.int32)
+    m0 = jax.eval_shape(G, w_guess)[1]
+    t_start = t_start / jnp.linalg.norm(t_start)
+    nanv = lambda shape: jnp.full(shape, jnp.nan, dtype)
+    buf = dict(P=nanv((n_points, N1)), Tn=nanv((n_points, N1)), Js=nanv((n_points, N1 - 1, N1)),
+               M=nanv((n_points,) + m0.shape), It=jnp.zeros((n_points,), jnp.int32),
+               FP=nanv((max_folds, N1)), FT=nanv((max_folds, N1)), FJ=nanv((max_folds, N1 - 1, N1)),
+               FM=nanv((max_folds,) + m0.shape), Fok=jnp.zeros((max_folds,), bool))
+    # fold-refinement state: w_a, t_a (start of the interval), sigma_b, secant pairs, iteration, fold count
+    fold = dict(wa=w_guess, ta=t_start, sb=jnp.zeros((), dtype), s0=jnp.zeros((), dtype), f0=jnp.zeros((), dtype),
+                s1=jnp.zeros((), dtype), f1=jnp.zeros((), dtype), it=jnp.zeros((), jnp.int32),
+                nf=jnp.zeros((), jnp.int32))
+    init = dict(mode=jnp.asarray(_START, jnp.int32), k=jnp.zeros((), jnp.int32), w=w_guess, t=t_start,
+                h=jnp.asarray(h0, dtype), att=jnp.zeros((), jnp.int32), status=-jnp.ones((), jnp.int32),
+                buf=buf, fold=fold)
 
     def cond(c):
-        k, w, t, h, att, status, *_ = c
-        return (status < 0) & (att < max_attempts)
+        return (c["status"] < 0) & (c["att"] < max_attempts)
 
     def body(c):
-        k, w, t, h, att, status, P, Tn, Js, M, It = c
-        w_pred = w + h * t * scale
-        res = _corrector(G, w_pred, t, scale, rtol=rtol, atol=atol, max_steps=max_newton)
-        w_new = res.u
+        mode, w, t, h, fd = c["mode"], c["w"], c["t"], c["h"], c["fold"]
+        secant = fd["s1"] - fd["f1"] * (fd["s1"] - fd["s0"]) / jnp.where(fd["f1"] == fd["f0"], 1e-300,
+                                                                         fd["f1"] - fd["f0"])
+        sigma = jnp.where(fd["it"] == 0, fd["sb"], jnp.where(jnp.isfinite(secant), secant, 0.5 * (fd["s0"] + fd["s1"])))
+        w_pred = jnp.where(mode == _START, w, jnp.where(mode == _CONTINUE, w + h * t * scale,
+                                                        fd["wa"] + sigma * fd["ta"] * scale))
+        t_c = jnp.where(mode == _FOLD, fd["ta"], t)
+        res = _corrector(G, w_pred, t_c, scale, rtol=rtol, atol=atol, max_steps=max_newton)   # the one trace
         J = res.jacobian[:-1]                      # ∂G/∂w at the solution to O(|Δw|)
-        t_new = tangent(J, t, scale)
-        m_new = res.aux
+        t_new = tangent(J, t_c, scale)
+        w_new, m_new = res.u, res.aux
         finite = jnp.all(jnp.isfinite(w_new)) & jnp.all(jnp.isfinite(J)) & jnp.all(jnp.isfinite(t_new))
-        ok = (res.status == NEWTON_CONVERGED) & finite & (jnp.dot(t_new, t) > cos_turn)
-        P2, Tn2, Js2, M2, It2 = P.at[k].set(w_new), Tn.at[k].set(t_new), Js.at[k].set(J), M.at[k].set(m_new), \
-            It.at[k].set(res.iterations)
+        conv = (res.status == NEWTON_CONVERGED) & finite
+        return jax.lax.switch(mode, [_after_start, _after_continue, _after_fold],
+                              c, w_new, t_new, J, m_new, res.iterations, conv, sigma)
+
+    def store(b, k, w, t, J, m, it):
+        b = dict(b)
+        b["P"], b["Tn"], b["Js"], b["M"], b["It"] = (b["P"].at[k].set(w), b["Tn"].at[k].set(t), b["Js"].at[k].set(J),
+                                                    b["M"].at[k].set(m), b["It"].at[k].set(it))
+        return b
+
+    def _after_start(c, w_new, t_new, J, m_new, iters, conv, sigma):
+        c = dict(c)
+        c["buf"] = jax.tree.map(lambda a, b: jnp.where(conv, a, b), store(c["buf"], 0, w_new, t_new, J, m_new, iters),
+                                c["buf"])
+        c["w"], c["t"] = jnp.where(conv, w_new, c["w"]), jnp.where(conv, t_new, c["t"])
+        c["k"] = jnp.where(conv, 1, 0).astype(jnp.int32)
+        c["mode"] = jnp.asarray(_CONTINUE, jnp.int32)
+        c["status"] = jnp.where(conv, jnp.where(n_points <= 1, BRANCH_COMPLETE, -1),
+                                BRANCH_START_FAILED).astype(jnp.int32)
+        c["att"] = c["att"] + 1
+        return c
+
+    def _after_continue(c, w_new, t_new, J, m_new, iters, conv, sigma):
+        c = dict(c)
+        k, w, t, h = c["k"], c["w"], c["t"], c["h"]
+        ok = conv & (jnp.dot(t_new, t) > cos_turn)
         p_new = w_new[-1]
-        # status after an accepted point
         st_acc = jnp.where((p_new < lo) | (p_new > hi), BRANCH_PARAMETER_LIMIT,
                            jnp.where(m_new[0] > monitor_limit, BRANCH_MONITOR_LIMIT,
                                      jnp.where(k + 1 >= n_points, BRANCH_COMPLETE, -1)))
-        h_acc = jnp.where(res.iterations <= fast_steps, jnp.minimum(h * grow, h_max), h)
+        h_acc = jnp.where(iters <= fast_steps, jnp.minimum(h * grow, h_max), h)
         h_rej = 0.5 * h
-        st_rej = jnp.where(h_rej < h_min, jnp.where(finite, BRANCH_STEP_COLLAPSE, BRANCH_STEP_COLLAPSE), -1)
+        st_rej = jnp.where(h_rej < h_min, BRANCH_STEP_COLLAPSE, -1)
+        is_fold = ok & (jnp.sign(t_new[-1]) != jnp.sign(t[-1])) & (c["fold"]["nf"] < max_folds)
         sel = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)
-        k, w, t, h, status, P, Tn, Js, M, It = sel(
-            (k + 1, w_new, t_new, h_acc, st_acc, P2, Tn2, Js2, M2, It2),
-            (k, w, t, h_rej, st_rej, P, Tn, Js, M, It))
-        return k, w, t, h, att + 1, status.astype(jnp.int32), P, Tn, Js, M, It
+        c["buf"] = sel(store(c["buf"], k, w_new, t_new, J, m_new, iters), c["buf"])
+        c["k"], c["w"], c["t"], c["h"] = sel((k + 1, w_new, t_new, h_acc), (k, w, t, h_rej))
+        c["status"] = jnp.where(ok, st_acc, st_rej).astype(jnp.int32)
+        # a fold inside (w, w_new): refine it before going on (also when the branch ends here)
+        fd = dict(c["fold"])
+        sb = jnp.dot(t, (w_new - w) / scale)
+        fd.update(wa=jnp.where(is_fold, w, fd["wa"]), ta=jnp.where(is_fold, t, fd["ta"]),
+                  sb=jnp.where(is_fold, sb, fd["sb"]), s0=jnp.where(is_fold, 0.0, fd["s0"]),
+                  f0=jnp.where(is_fold, t[-1], fd["f0"]), it=jnp.where(is_fold, 0, fd["it"]).astype(jnp.int32))
+        c["fold"] = fd
+        c["pending"] = jnp.where(is_fold, c["status"], -1).astype(jnp.int32)
+        c["status"] = jnp.where(is_fold, -1, c["status"]).astype(jnp.int32)
+        c["mode"] = jnp.where(is_fold, _FOLD, _CONTINUE).astype(jnp.int32)
+        c["att"] = c["att"] + 1
+        return c
 
-    h0 = jnp.asarray(h0, dtype)
-    init = (jnp.ones((), jnp.int32), w0, t0, h0, jnp.zeros((), jnp.int32), -jnp.ones((), jnp.int32), P, Tn, Js, M, It)
-    k, w, t, h, att, status, P, Tn, Js, M, It = jax.lax.while_loop(cond, body, init)
-    status = jnp.where(status < 0, BRANCH_STEP_COLLAPSE, status).astype(jnp.int32)
-    return ArclengthResult(points=P, tangents=Tn, jacobians=Js, monitor=M, iterations=It, count=k, status=status)
+    def _after_fold(c, w_new, t_new, J, m_new, iters, conv, sigma):
+        c = dict(c)
+        fd = dict(c["fold"])
+        fd["s0"], fd["f0"] = jnp.where(fd["it"] == 0, fd["s0"], fd["s1"]), jnp.where(fd["it"] == 0, fd["f0"], fd["f1"])
+        fd["s1"], fd["f1"] = sigma, t_new[-1]
+        fd["it"] = fd["it"] + 1
+        done = (fd["it"] >= fold_iterations) | ((fd["it"] > 1) & (jnp.abs(t_new[-1]) < 1e-13)) | ~conv
+        j = fd["nf"]
+        b = dict(c["buf"])
+        ok = conv & (jnp.abs(t_new[-1]) < 1e-8)
+        wr = lambda arr, v: jnp.where(done, arr.at[j].set(v), arr)
+        b["FP"], b["FT"], b["FJ"], b["FM"], b["Fok"] = (wr(b["FP"], w_new), wr(b["FT"], t_new), wr(b["FJ"], J),
+                                                        wr(b["FM"], m_new), wr(b["Fok"], ok))
+        c["buf"] = b
+        fd["nf"] = jnp.where(done, j + 1, j).astype(jnp.int32)
+        c["fold"] = fd
+        c["mode"] = jnp.where(done, _CONTINUE, _FOLD).astype(jnp.int32)
+        c["status"] = jnp.where(done, c["pending"], -1).astype(jnp.int32)
+        c["att"] = c["att"] + 1
+        return c
 
-
-def locate_fold(G: Callable[[Array], tuple[Array, Array]], w_a: Float[Array, " N1"], t_a: Float[Array, " N1"],
-                w_b: Float[Array, " N1"], scale: Float[Array, " N1"], *, iterations: int = 12, rtol: float = 1e-11,
-                atol: float = 1e-13, max_newton: int = 8):
-    """The fold between consecutive branch points w_a (tangent t_a) and w_b whose tangents'
-    p components have opposite signs: the secant method on σ ↦ t_p(w(σ)), where w(σ) is the
-    corrected point at arclength σ from w_a along t_a (one corrector per iteration; the
-    first evaluates σ_b, the arclength of w_b).
-
-    Returns (w_fold, t_fold, J_fold, aux, ok): the point, its scaled tangent (t_p ≈ 0),
-    the Jacobian ∂G/∂w and G's aux there, and whether the last corrector converged with
-    |t_p| < 1e-8."""
-    sigma_b = jnp.dot(t_a, (w_b - w_a) / scale)
-    N1 = w_a.shape[0]
-
-    def body(i, c):
-        s0, f0, s1, f1, w, t, J, aux, conv = c
-        sec = s1 - f1 * (s1 - s0) / jnp.where(f1 == f0, 1e-300, f1 - f0)
-        sec = jnp.where(jnp.isfinite(sec), sec, 0.5 * (s0 + s1))
-        s2 = jnp.where(i == 0, sigma_b, sec)
-        res = _corrector(G, w_a + s2 * t_a * scale, t_a, scale, rtol=rtol, atol=atol, max_steps=max_newton)
-        J2 = res.jacobian[:-1]
-        t2 = tangent(J2, t_a, scale)
-        ok2 = res.status == NEWTON_CONVERGED
-        done = (i > 0) & (jnp.abs(f1) < 1e-13)
-        first = i == 0
-        s0n = jnp.where(done, s0, jnp.where(first, s0, s1))
-        f0n = jnp.where(done, f0, jnp.where(first, f0, f1))
-        keep = lambda old, new: jnp.where(done, old, new)
-        return (s0n, f0n, keep(s1, s2), keep(f1, t2[-1]), keep(w, res.u), keep(t, t2), keep(J, J2),
-                jax.tree.map(keep, aux, res.aux), keep(conv, ok2))
-
-    z = jnp.zeros_like(sigma_b)
-    aux0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(G, w_a)[1])
-    init = (z, t_a[-1], z, t_a[-1], w_a, t_a, jnp.zeros((N1 - 1, N1), w_a.dtype), aux0, jnp.zeros((), bool))
-    s0, f0, s1, f1, w, t, J, aux, conv = jax.lax.fori_loop(0, iterations, body, init)
-    return w, t, J, aux, conv & (jnp.abs(t[-1]) < 1e-8)
+    init["pending"] = -jnp.ones((), jnp.int32)
+    c = jax.lax.while_loop(cond, body, init)
+    status = jnp.where(c["status"] < 0, BRANCH_STEP_COLLAPSE, c["status"]).astype(jnp.int32)
+    b = c["buf"]
+    return ArclengthResult(points=b["P"], tangents=b["Tn"], jacobians=b["Js"], monitor=b["M"], iterations=b["It"],
+                           count=c["k"], status=status, fold_points=b["FP"], fold_tangents=b["FT"],
+                           fold_jacobians=b["FJ"], fold_monitor=b["FM"], fold_ok=b["Fok"],
+                           fold_count=c["fold"]["nf"])

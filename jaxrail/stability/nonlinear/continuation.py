@@ -12,7 +12,8 @@ its period, the amplitudes of all states, its Floquet multipliers and stability;
 intervals between points carry events: folds of cycles (the p component of the tangent
 changes sign), period doubling (a real multiplier crosses −1), torus (a complex pair
 crosses the unit circle) and the monitored amplitude reaching ``amplitude_limit``
-(e.g. the flange clearance).  Folds are refined by `arclength.locate_fold`.
+(e.g. the flange clearance).  Folds are refined inside the continuation loop
+(`arclength.pseudo_arclength`).
 """
 
 from __future__ import annotations
@@ -24,11 +25,9 @@ import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
 from jaxrail import _linalg
-from jaxrail.stability.nonlinear.arclength import (BRANCH_START_FAILED, BRANCH_STATUS, locate_fold,
-                                                   pseudo_arclength, tangent)
+from jaxrail.stability.nonlinear.arclength import BRANCH_START_FAILED, BRANCH_STATUS, pseudo_arclength
 from jaxrail.stability.nonlinear.field import Field, SpeedField, ParameterField, as_field
 from jaxrail.stability.nonlinear.hopf import hopf_cycle_guess
-from jaxrail.stability.nonlinear.newton import NEWTON_CONVERGED, newton
 from jaxrail.stability.nonlinear.shooting import _initial_segments, cycle_residual_and_amplitudes, floquet, monodromy
 
 __all__ = ["Branch", "cycle_branch", "equilibrium_branch", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
@@ -96,6 +95,8 @@ class Branch(eqx.Module):
             p = np.asarray(self.parameter)[:n]
             folds = np.asarray(self.folds)
             folds = folds[np.isfinite(folds)]
+            if n == 0:
+                return f"Branch(kind={self.kind!r}, points=0, status={int(self.status)} '{self.message}')"
             return (f"Branch(kind={self.kind!r}, points={n}, parameter {p.min():.6g}..{p.max():.6g}, "
                     f"folds={np.round(folds, 6).tolist()}, status={int(self.status)} '{self.message}')")
         except TypeError:
@@ -204,52 +205,36 @@ def _cycle_branch_at(field, p_h, omega, x_eq, qn, k, *, p_bounds, n_points, segm
     w_guess = jnp.concatenate([X0.reshape(-1), T0[None], p_h[None]])
     a = jnp.zeros_like(w_guess).at[:n].set(dirn / jnp.dot(dirn, dirn))
 
-    def H_start(w):
-        r, aux = G(w)
-        return jnp.concatenate([r, (jnp.dot(a[:n], w[:n] - x_eq) - eps)[None]]), aux
-
-    start = newton(H_start, w_guess, rtol=1e-11, atol=1e-14, max_steps=20, has_aux=True)
-    w0 = start.u
-    start_jac = start.jacobian           # rows: G, then the amplitude condition
     s_state = amp_scale * jnp.maximum(jnp.abs(qn), 0.05)
     s_x = jnp.tile(s_state, segments)
     ps = p_scale if p_scale is not None else jnp.maximum(0.05 * jnp.abs(p_h), 0.05)
     scale = jnp.concatenate([s_x, (T0 * 0.1)[None], jnp.asarray(ps, dtype)[None]])
-    # tangent dw/dε: [J; a] t = [0; 1]
-    t_eps = _linalg.solve(start_jac, jnp.zeros((w0.shape[0],), dtype).at[-1].set(1.0))
-    t0 = t_eps / scale
-    t0 = t0 / jnp.linalg.norm(t0)
-    res = pseudo_arclength(G, w0, t0, start_jac[:-1], start.aux, scale, n_points=n_points, h0=h0, h_min=h_min,
-                           h_max=h_max, p_bounds=p_bounds, monitor_limit=amplitude_limit)
-    start_ok = start.status == NEWTON_CONVERGED
-    valid = (jnp.arange(n_points) < res.count) & start_ok
+    # start: a·(w − w_guess) = 0, i.e. the amplitude ε along Re q, as a scaled linear condition
+    res = pseudo_arclength(G, w_guess, a * scale, scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max,
+                           p_bounds=p_bounds, monitor_limit=amplitude_limit, max_folds=max_folds)
+    start_ok = res.status != BRANCH_START_FAILED
+    valid = jnp.arange(n_points) < res.count
     amps = jnp.where(valid[:, None], res.monitor[:, 1:], jnp.nan)
-    N = w0.shape[0] - 1
+    N = w_guess.shape[0] - 1
     mu, triv, mmax = jax.vmap(lambda J: floquet(monodromy(J[:, :N], n, segments)))(
-        jnp.where(valid[:, None, None], res.jacobians, start_jac[None, :-1]))
+        jnp.where(valid[:, None, None], res.jacobians, jnp.nan_to_num(res.jacobians[0])[None]))
     trivial_mask = jnp.arange(n)[None, :] == triv[:, None]
     mu = jnp.where(valid[:, None], mu, jnp.nan)
     stable = valid & (mmax < 1.0)
     t_p = res.tangents[:, -1]
     events = _interval_events(mu, trivial_mask, t_p, valid, amps[:, amp_idx], amplitude_limit)
-    # folds
-    is_fold = (events & EVENT_FOLD) > 0
-    fold_iv = jnp.nonzero(is_fold, size=max_folds, fill_value=0)[0]
-    has = is_fold[fold_iv] & (jnp.arange(max_folds) < jnp.sum(is_fold))
-
-    def refine(i):
-        return locate_fold(G, res.points[i], res.tangents[i], res.points[i + 1], scale)
-
-    wf, tf, Jf, auxf, okf = jax.vmap(refine)(jnp.minimum(fold_iv, n_points - 2))
-    amp_f = auxf[:, 0]
+    has = jnp.arange(max_folds) < res.fold_count
+    wf, tf, Jf = res.fold_points, res.fold_tangents, res.fold_jacobians
+    amp_f = res.fold_monitor[:, 0]
     folds = jnp.where(has, wf[:, -1], jnp.nan)
+    okf = res.fold_ok
     P = res.points
-    status = jnp.where(start_ok, res.status, BRANCH_START_FAILED).astype(jnp.int32)
+    status = res.status
     branch = Branch(parameter=jnp.where(valid, P[:, -1], jnp.nan), period=jnp.where(valid, P[:, -2], jnp.nan),
                     amplitude=amps[:, amp_idx], amplitudes=amps,
                     states=jnp.where(valid[:, None], P[:, :n], jnp.nan), multipliers=mu, stable=stable,
                     events=events, folds=folds, fold_amplitudes=jnp.where(has, amp_f, jnp.nan), fold_ok=has & okf,
-                    count=jnp.where(start_ok, res.count, 0).astype(jnp.int32), status=status, kind="cycle",
+                    count=res.count, status=status, kind="cycle",
                     amplitude_state=tuple(field.state_names)[amp_idx])
     if return_fold_data:
         return branch, (wf, tf, Jf, scale)
@@ -293,16 +278,15 @@ def equilibrium_branch(system, p_start, p_end, *, x0=None, n_points: int = 40, a
 def _equilibrium_branch(field, p0, x, direction, *, p_bounds, n_points, amp_idx, scale, h0, h_max, h_min):
     n = x.shape[0]
     G = lambda w: (field(w[:n], w[n]), jnp.zeros((1,), w.dtype))
-    st = newton(lambda y: field(y, p0), x, rtol=1e-12, atol=1e-15, max_steps=30)
-    w0 = jnp.concatenate([st.u, p0[None]])
-    t0 = jnp.zeros_like(w0).at[-1].set(direction)
-    J0 = jax.jacfwd(lambda w: G(w)[0])(w0)
-    res = pseudo_arclength(G, w0, t0, J0, jnp.zeros((1,), w0.dtype), scale, n_points=n_points, h0=h0, h_min=h_min,
-                           h_max=h_max, p_bounds=p_bounds)
-    ok = st.status == NEWTON_CONVERGED
-    valid = (jnp.arange(n_points) < res.count) & ok
+    w_guess = jnp.concatenate([x, p0[None]])
+    t_start = jnp.zeros_like(w_guess).at[-1].set(1.0)          # start: p = p0
+    # first tangent along t_start; orient the branch towards p_end by the sign of the scale
+    res = pseudo_arclength(G, w_guess, t_start * direction, scale, n_points=n_points, h0=h0, h_min=h_min,
+                           h_max=h_max, p_bounds=p_bounds, max_folds=1)
+    ok = res.status != BRANCH_START_FAILED
+    valid = jnp.arange(n_points) < res.count
     lam = jax.vmap(lambda J: _linalg.eigvals(J[:, :n]))(jnp.where(valid[:, None, None], res.jacobians,
-                                                                 res.jacobians[0][None]))
+                                                                 jnp.nan_to_num(res.jacobians[0])[None]))
     lam = jnp.where(valid[:, None], lam, jnp.nan)
     cpx = jnp.imag(lam) > 1e-9
     re_c = jnp.max(jnp.where(cpx, jnp.real(lam), -jnp.inf), axis=-1)
@@ -318,6 +302,5 @@ def _equilibrium_branch(field, p0, x, direction, *, p_bounds, n_points, amp_idx,
     return Branch(parameter=jnp.where(valid, res.points[:, -1], jnp.nan), period=jnp.full((n_points,), jnp.nan),
                   amplitude=dev[:, amp_idx], amplitudes=dev, states=X, multipliers=lam, stable=stable, events=ev,
                   folds=nan1, fold_amplitudes=nan1, fold_ok=jnp.zeros((1,), bool),
-                  count=jnp.where(ok, res.count, 0).astype(jnp.int32),
-                  status=jnp.where(ok, res.status, BRANCH_START_FAILED).astype(jnp.int32), kind="equilibrium",
+                  count=res.count, status=res.status, kind="equilibrium",
                   amplitude_state=tuple(field.state_names)[amp_idx])
