@@ -184,3 +184,27 @@ def test_equilibrium_branch_finds_the_hopf_event():
     k = br.event_points(nl.EVENT_HOPF)
     assert k.size == 1 and p[k[0]] < 0.5 <= p[k[0] + 1]
     np.testing.assert_array_equal(np.asarray(br.stable)[:n], p < 0.5)
+
+
+def test_bifurcation_diagram_and_its_figure(quintic_branch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from jaxrail.plot import plot_bifurcation
+
+    d = nl.bifurcation_diagram(QUINTIC, bracket=(-0.3, 0.2), n_points=NQ, equilibria=True, equilibrium_points=NC)
+    assert abs(float(d.critical.speed) + A ** 2 / (4 * B)) < 1e-6
+    eq = d.equilibrium
+    n = int(eq.count)
+    p = np.asarray(eq.parameter)[:n]
+    np.testing.assert_array_equal(np.asarray(eq.stable)[:n], p < 0)            # stable below the Hopf point
+    assert eq.event_points(nl.EVENT_HOPF).size == 1
+    ax = plot_bifurcation(d.cycles, labels=["quintic"], speed_kmh=False, amplitude_scale=1.0, amplitude_unit="-",
+                          hopf_speeds=[0.0])
+    styles = [(l.get_linestyle(), l.get_label()) for l in ax.get_lines()]
+    assert ("--", "quintic") in styles or any(s == "-" for s, _ in styles)
+    fold = [l for l in ax.get_lines() if l.get_label() == "fold of cycles"][0]
+    assert abs(fold.get_xdata()[0] + A ** 2 / (4 * B)) < 1e-6
+    assert abs(fold.get_ydata()[0] - np.sqrt(A / (2 * B))) < 1e-6
+    dashed = [l for l in ax.get_lines() if l.get_linestyle() == "--" and len(l.get_xdata()) > 2]
+    assert dashed and np.all(np.asarray(dashed[0].get_ydata()) <= np.sqrt(A / (2 * B)) + 1e-6)   # inner: unstable

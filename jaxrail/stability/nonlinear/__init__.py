@@ -29,3 +29,7 @@ from jaxrail.stability.nonlinear.critical import (NCS_BRANCH_FAILED, NCS_FOLD, N
 
 __all__ += ["NonlinearCriticalSpeed", "nonlinear_critical_speed", "NCS_STATUS", "NCS_FOLD", "NCS_HOPF",
             "NCS_NO_HOPF", "NCS_BRANCH_FAILED", "NCS_NO_FOLD"]
+
+from jaxrail.stability.nonlinear.diagram import BifurcationDiagram, bifurcation_diagram
+
+__all__ += ["BifurcationDiagram", "bifurcation_diagram"]
