@@ -207,4 +207,5 @@ def test_bifurcation_diagram_and_its_figure(quintic_branch):
     assert abs(fold.get_xdata()[0] + A ** 2 / (4 * B)) < 1e-6
     assert abs(fold.get_ydata()[0] - np.sqrt(A / (2 * B))) < 1e-6
     dashed = [l for l in ax.get_lines() if l.get_linestyle() == "--" and len(l.get_xdata()) > 2]
-    assert dashed and np.all(np.asarray(dashed[0].get_ydata()) <= np.sqrt(A / (2 * B)) + 1e-6)   # inner: unstable
+    # inner cycles unstable (the dashed run is joined to the first stable point past the fold)
+    assert dashed and np.all(np.asarray(dashed[0].get_ydata())[:-1] <= np.sqrt(A / (2 * B)) + 1e-6)
