@@ -14,8 +14,8 @@ from jaxrail import track, vehicle, vehicles  # noqa: E402
 from jaxrail.vehicle.model import VehicleModel  # noqa: E402
 from jaxrail import metrics, stability  # noqa: E402
 from jaxrail import design  # noqa: E402
-from jaxrail.simulate import Solution, simulate, simulate_batch  # noqa: E402  (jaxrail.simulate is the function)
+from jaxrail.simulate import Solution, simulate, simulate_batch, stack  # noqa: E402  (jaxrail.simulate is the function)
 
 __all__ = ["contact", "track", "vehicle", "vehicles", "VehicleModel", "stability", "metrics", "design", "simulate",
-           "simulate_batch", "Solution"]
+           "simulate_batch", "stack", "Solution"]
 __version__ = "0.1.0"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -43,8 +44,9 @@ def _lateral_car(lam: float, name: str | None = "linear conicity"):
 
 
 def test_conicity_command_equals_library_with_mm_options():
-    """--cant 1/40, --hollow-depth/-centre in mm → hollow_wear(s1002, 0.6e-3, 0.040, 0.003)."""
-    out = _run("conicity", "--wheel", "s1002", "--rail", "uic60", "--cant", "1/40", "--gauge", "1.435",
+    """--cant 1/40, --gauge 1435 and --hollow-depth/-centre in mm → gauge 1.435 m,
+    hollow_wear(s1002, 0.6e-3, 0.040, 0.003)."""
+    out = _run("conicity", "--wheel", "s1002", "--rail", "uic60", "--cant", "1/40", "--gauge", "1435",
                "--hollow-depth", "0.6", "--hollow-centre", "3")
     wheel = jr.contact.hollow_wear(jr.contact.s1002(), 0.6e-3, 0.040, 0.003)
     table = jr.contact.geometry(wheel, jr.contact.uic60(), gauge=1.435, cant=1 / 40, flange_back=1.360, r0=0.46,
@@ -107,14 +109,127 @@ def test_simulate_command_writes_the_library_solution(tmp_path):
     assert float(got["ts"][-1]) == pytest.approx(0.2)
 
 
-@pytest.mark.parametrize("args, option", [
-    (("critical-speed", "--vehicle", "tram"), "vehicle"),
-    (("rootlocus", "--speeds-kmh", "fast"), "fast"),
-    (("conicity", "--cant", "1/0"), "1/0"),
-    (("simulate", "--speed-kmh", "-5"), "--speed-kmh"),
-    (("simulate", "--dt-ms", "0"), "--dt-ms"),
+@pytest.fixture
+def no_model(monkeypatch):
+    """Fail the test if a command builds a model or a contact table (errors must come first)."""
+    def boom(*a, **k):
+        raise AssertionError("a model was built before the option error")
+
+    monkeypatch.setattr(jr, "VehicleModel", boom)
+    monkeypatch.setattr(jr.contact, "geometry", boom)
+
+
+@pytest.mark.parametrize("args, option, words", [
+    (("critical-speed", "--vehicle", "tram"), "--vehicle", "high_speed_car"),
+    (("rootlocus", "--speeds-kmh", "fast"), "--speeds-kmh", "start:stop:step"),
+    (("rootlocus", "--speeds-kmh", "100:900:0"), "--speeds-kmh", "0-5000 km/h"),
+    (("rootlocus", "--speeds-kmh", "100:900"), "--speeds-kmh", "2 field(s)"),
+    (("rootlocus", "--speeds-kmh", "900:100:50"), "--speeds-kmh", "e.g. 100:900:50"),
+    (("critical-speed", "--bracket-kmh", "900:50"), "--bracket-kmh", "900 km/h must be below hi 50 km/h"),
+    (("critical-speed", "--conicity", "0"), "--conicity", "0.005-1"),
+    (("critical-speed", "--threshold", "0.7"), "--threshold", "0-0.5"),
+    (("conicity", "--cant", "1/0"), "--cant", "1/0"),
+    (("conicity", "--gauge", "1.435"), "--gauge", "did you mean --gauge 1435 (mm, not m)?"),
+    (("conicity", "--flange-back", "1.36"), "--flange-back", "did you mean --flange-back 1360"),
+    (("conicity", "--r0", "0.46"), "--r0", "did you mean --r0 460"),
+    (("conicity", "--hollow-depth", "-0.5"), "--hollow-depth", "-0.5 mm is outside 0-5 mm"),
+    (("conicity", "--gauge", "abc"), "--gauge", "valid number"),
+    (("conicity", "--wheel-file", "/no/such/wheel.prw"), "--wheel-file", "no such file"),
+    (("conicity", "--wheel", "p8"), "--wheel", "s1002"),
+    (("conicity", "--no-such-option"), "--no-such-option", "No such option"),
+    (("simulate", "--speed-kmh", "-5"), "--speed-kmh", "> 0"),
+    (("simulate", "--dt-ms", "0"), "--dt-ms", "(0, 50]"),
+    (("simulate", "--solver", "rk5"), "--solver", "tsit5"),
+    (("simulate", "--track", "bumpy"), "--track", "german-low"),
 ])
-def test_bad_options_are_usage_errors_naming_the_option(args, option):
+def test_bad_options_are_one_line_usage_errors_before_any_model(args, option, words, no_model):
     res = RUNNER.invoke(app, list(args))
     assert res.exit_code == 2, res.output
-    assert option in res.output
+    line = res.stderr.strip()
+    assert "\n" not in line and line.startswith("jaxrail: error:"), res.stderr
+    assert option in line and words in line, line
+    assert res.stdout == "" and "Traceback" not in res.output
+
+
+def test_corrupt_profile_file_is_a_one_line_error(tmp_path, no_model):
+    bad = tmp_path / "bad.prw"
+    bad.write_text("not a profile\n")
+    res = RUNNER.invoke(app, ["conicity", "--wheel-file", str(bad)])
+    assert res.exit_code == 2
+    assert res.stderr.count("\n") == 1 and "cannot read the wheel profile" in res.stderr and str(bad) in res.stderr
+
+
+def test_help_shows_the_units():
+    """typer's rich markup would swallow "[mm]"; the help prints it."""
+    out = _run("conicity", "--help")
+    for text in ("track gauge [mm]", "flange-back distance [mm]", "nominal rolling radius [mm]",
+                 "hollow-wear depth [mm]"):
+        assert text in " ".join(out.split()), out
+    out = " ".join(_run("critical-speed", "--help").split())
+    assert "search bracket lo:hi [km/h]" in out and "[default: 72:1440]" in out
+    out = " ".join(_run("simulate", "--help").split())
+    assert "constant speed [km/h]" in out and "[ms]" in out
+    out = " ".join(_run("rootlocus", "--help").split())
+    assert "THMM (threatening hunting mode" in out and "VJ (velocity jump" in out
+
+
+def _fake_critical_speed(statuses, calls):
+    """Stand-in for `st.critical_speed` returning the given statuses in turn (records each bracket),
+    so that the CLI's handling of every status is checked without compiling a search per status."""
+    def fake(model, *, threshold, bracket):
+        calls.append(tuple(float(b) for b in bracket))
+        status = statuses[len(calls) - 1]
+        speed = 97.5 if status in (st.CS_NEWTON, st.CS_FALLBACK) else bracket[1 if status == st.CS_NO_CROSSING else 0]
+        f64 = jnp.float64
+        return st.CriticalSpeed(speed=jnp.asarray(speed, f64), frequency=jnp.asarray(5.25, f64),
+                                eigenvalue=jnp.asarray(33j), mode=jnp.ones(3, jnp.complex128),
+                                kind_code=jnp.asarray(st.KINDS.index("bogie_hunting")), status=jnp.asarray(status),
+                                iterations=jnp.asarray(4), bracket=jnp.asarray(bracket, f64),
+                                threshold=jnp.asarray(threshold, f64), residual=jnp.asarray(0.0, f64))
+    return fake
+
+
+def test_critical_speed_widens_a_bracket_without_crossing(monkeypatch):
+    calls = []
+    monkeypatch.setattr(st, "critical_speed", _fake_critical_speed([st.CS_NO_CROSSING, st.CS_NEWTON], calls))
+    res = RUNNER.invoke(app, ["critical-speed", "--conicity", "0.18", "--bracket-kmh", "72:300"])
+    assert res.exit_code == 0, res.output
+    assert calls == [(20.0, 300 / 3.6), (20.0, 3000 / 3.6)]
+    assert "no crossing below 300 km/h: widening the bracket to 72:3000 km/h" in res.stderr
+    line = next(x for x in res.stdout.splitlines() if x.startswith("critical speed"))
+    assert _numbers(line)[:3] == [351.0, 0.0, 5.25] and "bogie_hunting" in line
+
+
+@pytest.mark.parametrize("statuses, words", [
+    ([st.CS_NO_CROSSING, st.CS_NO_CROSSING], ("no critical speed in 72-3000 km/h", "--threshold", "--conicity")),
+    ([st.CS_UNSTABLE_AT_LOWER], ("ζ < 0 already at the lower bracket 72 km/h", "--bracket-kmh 36:1440")),
+    ([st.CS_NOT_CONVERGED], ("not converged", "gradient is not printed")),
+])
+def test_critical_speed_without_crossing_says_what_to_do_and_prints_no_gradient(monkeypatch, statuses, words):
+    calls = []
+    monkeypatch.setattr(st, "critical_speed", _fake_critical_speed(statuses, calls))
+    res = RUNNER.invoke(app, ["critical-speed", "--conicity", "0.18", "--grad"])
+    assert res.exit_code == 1, res.output
+    assert len(calls) == len(statuses)
+    for w in words:
+        assert w in res.stdout, res.stdout
+    assert "elasticity" not in res.stdout and "dv/dθ" not in res.stdout
+
+
+def test_result_reprs_show_values():
+    r = _fake_critical_speed([st.CS_NEWTON], [])(None, threshold=0.05, bracket=(20.0, 400.0))
+    assert repr(r) == ("CriticalSpeed(speed=97.50 m/s = 351.0 km/h, frequency=5.250 Hz, kind=bogie_hunting, "
+                       "threshold ζ=0.05, status=0 (converged (Newton on the Hopf system)), iterations=4, "
+                       "bracket=[20.00, 400.00] m/s)")
+    model = _lateral_car(0.18)
+    modes = st.modes(model, speed=300 / 3.6)
+    text = repr(modes)
+    z, f, up = (np.asarray(a) for a in (modes.damping_ratio, modes.frequency, modes.upper))
+    i = int(np.flatnonzero(up)[0])
+    assert text.startswith(f"Modes(speed=83.33 m/s, {len(modes.states)} states, least damped first:\n"
+                           f"    ζ = {z[i]:+.4f}  f = {f[i]:7.3f} Hz  {modes.kind[i]}")
+    sol = jr.simulate(model, jr.track.straight(), 50.0, 0.02)
+    assert repr(sol).startswith(f"Solution(status=0 (success), steps=10, t = 0 … 0.02 s ({np.asarray(sol.ts).size} "
+                                f"saves), {model.n_states} states, {len(sol.outputs)} signals, min wheel load=")
+    batch = jax.tree.map(lambda a: jnp.stack([a, a]), sol)
+    assert repr(batch).startswith("Solution(2 runs, status=[0, 0] ([success, success]), steps=[10, 10]")

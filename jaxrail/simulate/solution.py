@@ -107,6 +107,20 @@ class Solution(eqx.Module):
         """`status` as text (array of str for a batch)."""
         return status_message(self.status)
 
+    def __repr__(self) -> str:
+        """Status, steps, time span, sizes and the smallest wheel load, with their values."""
+        from jaxrail._repr import concrete, fmt
+
+        status = concrete(self.status)
+        msg = fmt(self.message, "s") if status is not None else fmt(self.status)
+        ts = concrete(self.ts)
+        span = (f"t = {ts[..., 0].min():.4g} … {ts[..., -1].max():.4g} s ({ts.shape[-1]} saves)"
+                if ts is not None and ts.size else f"ts {getattr(self.ts, 'shape', ())}")
+        batch = f"{np.shape(status)[0]} runs, " if status is not None and np.ndim(status) else ""
+        return (f"Solution({batch}status={fmt(self.status, 'd')} ({msg}), steps={fmt(self.num_steps, 'd')}, {span}, "
+                f"{len(self.state_names)} states, {len(self.outputs)} signals, "
+                f"min wheel load={fmt(np.asarray(self.min_wheel_load) / 1e3 if concrete(self.min_wheel_load) is not None else self.min_wheel_load, '.2f', 'kN')})")
+
     def member(self, i: int) -> "Solution":
         """Run ``i`` of a batched Solution (from `simulate_batch` or ``vmap(simulate)``,
         every array with the population axis first)."""

@@ -111,6 +111,18 @@ class CriticalSpeed(eqx.Module):
     def speed_kmh(self):
         return self.speed * 3.6
 
+    def __repr__(self) -> str:
+        from jaxrail._repr import concrete, fmt
+
+        status = concrete(self.status)
+        kinds = concrete(self.kind_code)
+        msg = fmt(self.message, "s") if status is not None else fmt(self.status)
+        kind = fmt(self.kind, "s") if kinds is not None else fmt(self.kind_code)
+        return (f"CriticalSpeed(speed={fmt(self.speed, '.2f', 'm/s')} = {fmt(self.speed_kmh, '.1f', 'km/h')}, "
+                f"frequency={fmt(self.frequency, '.3f', 'Hz')}, kind={kind}, threshold ζ={fmt(self.threshold, '.3g')}, "
+                f"status={fmt(self.status, 'd')} ({msg}), iterations={fmt(self.iterations, 'd')}, "
+                f"bracket={fmt(self.bracket, '.2f', 'm/s')})")
+
 
 def _stop(tree):
     return jax.tree_util.tree_map(lambda x: jax.lax.stop_gradient(x) if eqx.is_array(x) else x, tree)

@@ -216,6 +216,18 @@ class Modes(eqx.Module):
         """Mode labels (numpy array of str, same shape as ``kind_code``)."""
         return np.asarray(KINDS, dtype=object)[np.asarray(self.kind_code)]
 
+    def __repr__(self) -> str:
+        """Speed and the least-damped modes (one of each conjugate pair), with their values."""
+        from jaxrail._repr import concrete, fmt
+
+        z, f, k, up = (concrete(a) for a in (self.damping_ratio, self.frequency, self.kind_code, self.upper))
+        head = f"Modes(speed={fmt(self.speed, '.2f', 'm/s')}, {len(self.states)} states"
+        if any(a is None for a in (z, f, k, up)) or z.ndim != 1:
+            return head + f", damping_ratio={fmt(self.damping_ratio, '.4f')}, frequency={fmt(self.frequency, '.3f', 'Hz')})"
+        rows = [f"    ζ = {z[i]:+.4f}  f = {f[i]:7.3f} Hz  {KINDS[int(k[i])]}" for i in np.flatnonzero(up)[:6]]
+        more = f"\n    … {int(up.sum()) - len(rows)} more" if int(up.sum()) > len(rows) else ""
+        return head + ", least damped first:\n" + "\n".join(rows) + more + ")"
+
     def energy_by_body(self) -> dict[str, np.ndarray]:
         """{body: share} summed over that body's coordinates (each shape (..., m))."""
         e = np.asarray(self.energy)

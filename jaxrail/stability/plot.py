@@ -21,14 +21,34 @@ def _axes(ax):
     return ax
 
 
-def plot_root_locus(locus, ax=None, *, f_max: float = 15.0, kinds=None, highlight=HUNTING_KINDS,
-                    thresholds=(0.0, 0.05), seed_sign: bool = False, marker_size=(6.0, 60.0), label=None):
+def plot_root_locus(locus, ax=None, *, f_max: float | None = 15.0, kinds=None, highlight=HUNTING_KINDS,
+                    thresholds=(0.0, 0.05), seed_sign: bool = False, marker_size=(6.0, 60.0), label=None,
+                    mark=None, mark_label="THMM (threatening hunting mode: least-damped hunting mode per speed)"):
     """ζ (x) against damped frequency f [Hz] (y), one marker per mode and path point, marker
     size growing with the path parameter (seed 000 Fig. 11, seed 001 Fig. 9, seed 004 Fig. 8).
 
     Hunting modes (``highlight``) are drawn in colour, the others in grey; dashed lines at
-    the damping thresholds.  Returns the axes."""
+    the damping thresholds.  The legend says what the marker size means (the smallest and
+    largest speed in km/h, or the path parameter) and what the dashed lines are.
+
+    Args:
+        f_max: upper frequency [Hz] of the modes drawn; None: 1.15 × the highest frequency
+            of a highlighted mode (at least 15 Hz), so that every hunting mode is on the plot.
+        mark: optional ``(damping_ratios, frequencies_hz)`` of modes to mark with black
+            crosses (e.g. the ``thmm`` a table reports), always drawn, whatever ``f_max``.
+        mark_label: legend text of ``mark``.
+
+    Returns the axes."""
     ax = _axes(ax)
+    if f_max is None:
+        f_all, k_all = np.asarray(locus.frequency), np.asarray(locus.kind)
+        f_h = f_all[np.isin(k_all, highlight) & np.asarray(locus.upper)]
+        f_max = max(15.0, 1.15 * float(f_h.max())) if f_h.size else 15.0
+    if mark is not None:
+        zm, fm = (np.asarray(a, dtype=float) for a in mark)
+        ok = np.isfinite(zm) & np.isfinite(fm)
+        if ok.any():
+            f_max = max(f_max, 1.05 * float(fm[ok].max()))
     z = np.asarray(locus.damping_ratio) * (-1.0 if seed_sign else 1.0)
     f = np.asarray(locus.frequency)
     up = np.asarray(locus.upper) & (f > 0) & (f <= f_max)
@@ -45,10 +65,21 @@ def plot_root_locus(locus, ax=None, *, f_max: float = 15.0, kinds=None, highligh
         if mk.any():
             ax.scatter(z[mk], f[mk], s=S[mk], marker="o", facecolors="none", edgecolors=colour, linewidths=1.0,
                        label=kname if label is None else f"{label}: {kname}")
-    for t in thresholds:
-        ax.axvline(-t if seed_sign else t, color="r", ls="--", lw=0.8)
+    if mark is not None and ok.any():
+        ax.scatter(zm[ok] * (-1.0 if seed_sign else 1.0), fm[ok], marker="x", color="k", s=25, linewidths=1.0,
+                   label=mark_label)
+    for i, t in enumerate(thresholds):
+        ax.axvline(-t if seed_sign else t, color="r", ls="--", lw=0.8,
+                   label="damping thresholds ζ = " + ", ".join(f"{x:g}" for x in thresholds) if i == 0 else None)
+    name = getattr(locus, "parameter_name", "speed")
+    lo_hi = (p * 3.6 if name == "speed" else p)[[int(np.argmin(p)), int(np.argmax(p))]]
+    unit = " km/h" if name == "speed" else ""
+    for size, value in zip(marker_size, lo_hi):
+        ax.scatter([], [], s=size, marker="o", facecolors="none", edgecolors="k", linewidths=0.7,
+                   label=f"marker size: {name} {value:.4g}{unit}")
     ax.set_xlabel("damping ratio " + ("Re λ/|λ|" if seed_sign else "ζ = −Re λ/|λ|"))
     ax.set_ylabel("damped frequency f [Hz]")
+    ax.set_ylim(0.0, f_max)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     return ax
