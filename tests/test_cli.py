@@ -107,6 +107,12 @@ def test_simulate_command_writes_the_library_solution(tmp_path):
     np.testing.assert_allclose(got["ys"], np.asarray(sol.ys), rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(got["wheelset0_y"], np.asarray(sol.signal("wheelset0_y")), rtol=1e-12, atol=1e-15)
     assert float(got["ts"][-1]) == pytest.approx(0.2)
+    # the Solution's repr shows its values, for one run and for a batch
+    assert repr(sol).startswith(f"Solution(status=0 (success), steps=200, t = 0 … 0.2 s ({got['ts'].size} saves), "
+                                f"{model.n_states} states, {len(sol.outputs)} signals, min wheel load=")
+    assert f"min wheel load={float(sol.min_wheel_load) / 1e3:.2f} kN)" in repr(sol)
+    batch = jax.tree.map(lambda a: jnp.stack([a, a]), sol)
+    assert repr(batch).startswith("Solution(2 runs, status=[0, 0] ([success, success]), steps=[200, 200]")
 
 
 @pytest.fixture
@@ -221,15 +227,11 @@ def test_result_reprs_show_values():
     assert repr(r) == ("CriticalSpeed(speed=97.50 m/s = 351.0 km/h, frequency=5.250 Hz, kind=bogie_hunting, "
                        "threshold ζ=0.05, status=0 (converged (Newton on the Hopf system)), iterations=4, "
                        "bracket=[20.00, 400.00] m/s)")
-    model = _lateral_car(0.18)
-    modes = st.modes(model, speed=300 / 3.6)
+    model = jr.vehicles.single_wheelset()                 # 4 states: a quick compile
+    modes = st.modes(model, 30.0)
     text = repr(modes)
     z, f, up = (np.asarray(a) for a in (modes.damping_ratio, modes.frequency, modes.upper))
     i = int(np.flatnonzero(up)[0])
-    assert text.startswith(f"Modes(speed=83.33 m/s, {len(modes.states)} states, least damped first:\n"
+    assert text.startswith(f"Modes(speed=30.00 m/s, {len(modes.states)} states, least damped first:\n"
                            f"    ζ = {z[i]:+.4f}  f = {f[i]:7.3f} Hz  {modes.kind[i]}")
-    sol = jr.simulate(model, jr.track.straight(), 50.0, 0.02)
-    assert repr(sol).startswith(f"Solution(status=0 (success), steps=10, t = 0 … 0.02 s ({np.asarray(sol.ts).size} "
-                                f"saves), {model.n_states} states, {len(sol.outputs)} signals, min wheel load=")
-    batch = jax.tree.map(lambda a: jnp.stack([a, a]), sol)
-    assert repr(batch).startswith("Solution(2 runs, status=[0, 0] ([success, success]), steps=[10, 10]")
+    assert text.count("ζ = ") == int(up.sum())
