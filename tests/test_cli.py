@@ -235,3 +235,38 @@ def test_result_reprs_show_values():
     assert text.startswith(f"Modes(speed=30.00 m/s, {len(modes.states)} states, least damped first:\n"
                            f"    ζ = {z[i]:+.4f}  f = {f[i]:7.3f} Hz  {modes.kind[i]}")
     assert text.count("ζ = ") == int(up.sum())
+
+
+def test_root_locus_figure_marks_the_thmm_and_explains_marker_size(tmp_path):
+    """The CLI's figure: frequency axis up to the reported THMM (22 Hz here, above the old 15 Hz
+    cut), black crosses at the table's rows, and a legend giving the speeds of the smallest and
+    largest markers."""
+    from types import SimpleNamespace
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxrail.cli import _root_locus_figure
+    from jaxrail.stability.plot import plot_root_locus
+
+    speeds = np.array([100.0, 500.0, 900.0]) / 3.6
+    rl = SimpleNamespace(damping_ratio=np.array([[0.2, 0.1, 0.3], [0.15, 0.05, 0.3], [0.1, -0.01, 0.3]]),
+                         frequency=np.array([[1.0, 20.0, 3.0], [1.1, 21.0, 3.0], [1.2, 22.0, 3.0]]),
+                         upper=np.ones((3, 3), bool), parameter=speeds, speed=speeds, parameter_name="speed",
+                         kind=np.array([["carbody_hunting", "bogie_hunting", "carbody_lateral"]] * 3, dtype=object))
+    t = {"damping_ratio": np.array([0.1, 0.05, -0.01]), "frequency": np.array([20.0, 21.0, 22.0])}
+    path = tmp_path / "rl.png"
+    _root_locus_figure(rl, t, path, "test")
+    assert path.stat().st_size > 10_000
+    fig, ax = plt.subplots()
+    plot_root_locus(rl, ax=ax, f_max=None, mark=(t["damping_ratio"], t["frequency"]))
+    labels = ax.get_legend_handles_labels()[1]
+    assert "marker size: speed 100 km/h" in labels and "marker size: speed 900 km/h" in labels
+    assert any(lb.startswith("THMM (threatening hunting mode") for lb in labels)
+    assert "damping thresholds ζ = 0, 0.05" in labels
+    assert ax.get_ylim()[1] == pytest.approx(1.15 * 22.0)
+    cross = next(c for c in ax.collections if c.get_label().startswith("THMM"))
+    np.testing.assert_allclose(cross.get_offsets(), np.c_[t["damping_ratio"], t["frequency"]])
+    plt.close(fig)
