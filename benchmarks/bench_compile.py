@@ -165,8 +165,12 @@ def run_entry(entry: str, quick: bool) -> dict:
         t2 = time.perf_counter()
         fn()
         second = time.perf_counter() - t2
+        # a second call that is not faster means the entry compiles again on every call: no compile
+        # time can be separated (reported as None with that note)
+        again = second >= 0.8 * first
         return {"method": "first call - second call", "setup_s": setup, "first_s": first, "second_s": second,
-                "compile_s": first - second, "eqns": None}
+                "compile_s": None if again else first - second, "eqns": None,
+                "note": "compiles again on every call (second call not faster)" if again else ""}
     f, args = _jittable(entry, quick)
     setup = time.perf_counter() - t0
     eqns = count_eqns(jax.make_jaxpr(f)(*args))
@@ -245,8 +249,9 @@ def main(argv=None):
         result[f"compile_seconds.{e}"] = r["compile_s"]
         result[f"jaxpr_eqns.{e}"] = r["eqns"]
         eq = "-" if r["eqns"] is None else str(r["eqns"])
-        print(f"{e:26s} {r['compile_s']:11.1f} {eq:>10s} {r['method']:>26s} "
-              f"{r['load_before']:4.1f}/{r['load_after']:<4.1f}", flush=True)
+        cs = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
+        print(f"{e:26s} {cs:>11s} {eq:>10s} {r['method']:>26s} "
+              f"{r['load_before']:4.1f}/{r['load_after']:<4.1f} {r.get('note', '')}", flush=True)
     demo = (not a.quick) if a.demo is None else a.demo
     result.update({"demo_first_s": None, "demo_second_s": None})
     if demo:
