@@ -162,7 +162,7 @@ def conicity_report(wheel, rail, *, cant: float, gauge: float, flange_back: floa
     }
 
 
-def _print_report(rep: dict, title: str) -> None:
+def _print_report(rep: dict, title: str, *, legend: bool = True) -> None:
     typer.echo(title)
     typer.echo(f"{'amplitude [mm]':>15s}  {'tan γe':>8s}")
     for a, lam in zip(rep["amplitudes"], rep["conicity"]):
@@ -173,10 +173,11 @@ def _print_report(rep: dict, title: str) -> None:
     s = rep["summary"]
     typer.echo(f"contact table: {s['n']} points, {s['jumps']} contact-point jumps, "
                f"{s['two_point_nodes']} two-point nodes, converged: {s['all_converged']}")
-    typer.echo("  (tan γe: equivalent conicity at amplitude A (EN 15302); C3 = tan γe at 3 mm; Cs3, Cg3: its means "
-               "over 0.5-3 mm and 3-7 mm; class: seed 001's conicity class (Cs3 vs C3, Cg3 vs C3); K, λG: seed 002's "
-               "spread of tan γe over 1-6 mm and its corrected C3, λG = C3 - sign(λ4 - λ2)·K; 'seed 00x' are the "
-               "reference papers listed in docs/)")
+    if legend:   # abbreviations spelled out once per output
+        typer.echo("  (tan γe: equivalent conicity at amplitude A (EN 15302); C3 = tan γe at 3 mm; Cs3, Cg3: its means "
+                   "over 0.5-3 mm and 3-7 mm; class: seed 001's conicity class (Cs3 vs C3, Cg3 vs C3); K, λG: seed 002's "
+                   "spread of tan γe over 1-6 mm and its corrected C3, λG = C3 - sign(λ4 - λ2)·K; 'seed 00x' are the "
+                   "reference papers listed in docs/)")
 
 
 def _plot(rep: dict, path: Path) -> None:
@@ -269,7 +270,7 @@ def demo(
     for label, cant in (("1:40", 1 / 40), ("1:20", 1 / 20)):
         rep = conicity_report(wheel, rail, cant=cant, gauge=1.435)
         reps[label] = rep
-        _print_report(rep, f"\nS1002 on UIC60, cant {label}, gauge 1435 mm")
+        _print_report(rep, f"\nS1002 on UIC60, cant {label}, gauge 1435 mm", legend=label == "1:40")
         summary[f"S1002/UIC60 {label}"] = {k: rep[k] for k in ("C3", "Cs3", "Cg3", "class", "lambda_G")}
     worn = contact.seed002_wear_series(profiles=True)
     _progress("the contact tables of the five worn wheels (seed 002: the hollow-wear reference paper)")

@@ -61,6 +61,7 @@ def test_conicity_command_equals_library_with_mm_options():
     c3 = float(re.search(r"C3 = ([\d.]+)", out).group(1))
     assert abs(c3 - float(jr.contact.nominal_conicity(table))) < 6e-5
     assert "cant 1:40" in out and "converged: True" in out
+    assert out.count("(tan γe: equivalent conicity at amplitude A (EN 15302); C3 = tan γe at 3 mm") == 1
 
 
 def test_critical_speed_command_equals_library_in_kmh():
