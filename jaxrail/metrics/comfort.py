@@ -47,7 +47,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from jaxrail.metrics.filters import apply_weighting, frames, percentile, sliding_rms, window_samples
+from jaxrail.metrics.filters import (apply_weighting, check_dt, check_signal, frames, nan_unless_finite, percentile,
+                                     sliding_rms, window_samples)
 
 __all__ = [
     "SPERLING_F_RANGE",
@@ -122,6 +123,10 @@ def _amplitudes(x: Array, dt: float) -> tuple[Array, Array]:
 
 
 def _sperling_block(x: Array, dt: float, direction: str, method: str, f_range, detrend: bool) -> Array:
+    return nan_unless_finite(_sperling_value(x, dt, direction, method, f_range, detrend), x, axis=-1)
+
+
+def _sperling_value(x: Array, dt: float, direction: str, method: str, f_range, detrend: bool) -> Array:
     if detrend:
         x = x - jnp.mean(x, axis=-1, keepdims=True)
     a, f = _amplitudes(x, dt)
@@ -159,9 +164,8 @@ def sperling(acc: ArrayLike, dt: float, direction: str, *, window: float | None 
     Returns:
         W (scalar), or ``(n_windows,)`` per-window values.
     """
-    acc = jnp.asarray(acc)
-    if acc.ndim != 1:
-        raise ValueError(f"acc must be 1-D (use jax.vmap for batches), got shape {acc.shape}")
+    acc = check_signal(acc, "acc")
+    check_dt(dt)
     if direction != "ride_quality" or method != "spectral":
         _direction(direction)
     if window is None:
@@ -193,10 +197,12 @@ def continuous_comfort(acc: ArrayLike, dt: float, direction: str, *, window: flo
     if direction not in _COMFORT_WEIGHTING:
         raise ValueError(f"direction must be 'x', 'y' or 'z', got {direction!r}")
     name = weighting or _COMFORT_WEIGHTING[direction]
+    acc = check_signal(acc, "acc")
+    check_dt(dt)
     aw = apply_weighting(acc, dt, name, method=method)
     nw = window_samples(window, dt)
     ns = window_samples(step if step is not None else window, dt)
-    return sliding_rms(aw, nw, ns)
+    return nan_unless_finite(sliding_rms(aw, nw, ns), acc)
 
 
 def nmv(ax: ArrayLike | None, ay: ArrayLike, az: ArrayLike, dt: float, *, window: float = 5.0,
@@ -215,7 +221,7 @@ def nmv(ax: ArrayLike | None, ay: ArrayLike, az: ArrayLike, dt: float, *, window
     total = p(ay, "y") ** 2 + p(az, "z", z_weighting) ** 2
     if ax is not None:
         total = total + p(ax, "x") ** 2
-    return 6.0 * jnp.sqrt(total)
+    return nan_unless_finite(6.0 * jnp.sqrt(total), ax, ay, az)
 
 
 def comfort_norm(n_front: ArrayLike, n_middle: ArrayLike, n_rear: ArrayLike) -> Array:

@@ -573,6 +573,37 @@ def window_samples(length: float, spacing: float) -> int:
     return max(1, int(round(float(length) / float(spacing))))
 
 
+def check_dt(dt, name: str = "dt") -> None:
+    """A concrete sample interval must be a finite number > 0 (``ValueError`` naming it); traced ones pass."""
+    try:
+        v = float(dt)
+    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a finite number > 0 [s], got {dt!r}")
+
+
+def check_signal(x: ArrayLike, name: str, min_samples: int = 2) -> Array:
+    """1-D signal with at least ``min_samples`` samples, else ``ValueError`` naming it."""
+    x = jnp.asarray(x)
+    if x.ndim != 1:
+        raise ValueError(f"{name} must be 1-D (use jax.vmap for batches), got shape {x.shape}")
+    if x.shape[0] < min_samples:
+        what = "is empty" if x.shape[0] == 0 else f"has {x.shape[0]} sample(s)"
+        raise ValueError(f"{name} {what}; it needs at least {min_samples} samples")
+    return x
+
+
+def nan_unless_finite(value: ArrayLike, *signals, axis=None) -> Array:
+    """``value`` where every sample of ``signals`` is finite, NaN otherwise (a fault never reads as a pass)."""
+    value = jnp.asarray(value)
+    ok = jnp.asarray(True)
+    for x in signals:
+        if x is not None:
+            ok = ok & jnp.all(jnp.isfinite(jnp.asarray(x)), axis=axis)
+    return jnp.where(ok, value, jnp.asarray(jnp.nan, value.dtype))
+
+
 def n_windows(n: int, window: int, step: int) -> int:
     """How many complete windows of ``window`` samples, started every ``step``, fit in ``n`` samples."""
     if window < 1 or step < 1:
@@ -624,7 +655,7 @@ def sliding_rms(x: ArrayLike, window: int, step: int = 1, *, eps: float = 0.0) -
     if eps > 0:
         return jnp.sqrt(ms + eps * eps)
     safe = jnp.where(ms > 0, ms, 1.0)
-    return jnp.where(ms > 0, jnp.sqrt(safe), 0.0)
+    return jnp.where(ms > 0, jnp.sqrt(safe), jnp.where(jnp.isnan(ms), jnp.nan, 0.0))  # NaN stays NaN
 
 
 #: order statistics up to this rank from either end are found by repeated arg-max

@@ -53,7 +53,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from jaxrail.metrics.filters import butter_filter, percentile, sliding_mean, sliding_rms, window_samples
+from jaxrail.metrics.filters import (butter_filter, check_dt, check_signal, nan_unless_finite, percentile,
+                                     sliding_mean, sliding_rms, window_samples)
 
 __all__ = [
     "Assessment",
@@ -134,13 +135,11 @@ def _two_sided(series, q):
 
 
 def _check_1d(x, name):
-    x = jnp.asarray(x)
-    if x.ndim != 1:
-        raise ValueError(f"{name} must be 1-D (use jax.vmap for batches), got shape {x.shape}")
-    return x
+    return check_signal(x, name)
 
 
 def _distance_windows(speed, dt, window, step):
+    check_dt(dt)
     try:
         ds = float(speed) * float(dt)
     except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
@@ -233,6 +232,7 @@ def six_peak_criterion(a: ArrayLike, *, limit: float = GBT5599_LIMIT, n_peaks: i
     limit_a = jnp.asarray(limit, dtype=a.dtype)
     if not series:
         value, longest, count = _peak_scan(a, limit_a, m, drop_edges)
+        value = nan_unless_finite(value, a)
         return PeakStability(value=value, limit=limit_a, passed=value < limit_a, ap=None, peaks=None,
                              n_half_waves=count, longest_run=longest)
     peaks, count, idx = half_wave_peaks(a, drop_edges=drop_edges)
@@ -240,7 +240,7 @@ def six_peak_criterion(a: ArrayLike, *, limit: float = GBT5599_LIMIT, n_peaks: i
     run_min = padded[:n]
     for k in range(1, m):
         run_min = jnp.minimum(run_min, padded[k:k + n])  # zero once the run leaves the valid peaks
-    value = jnp.max(run_min)
+    value = nan_unless_finite(jnp.max(run_min), a)
     j = jnp.clip(idx - (m - 1) // 2, 0, jnp.maximum(count - m, 0))
     ap = jnp.where(count >= m, run_min[j], 0.0)
     exceed = (peaks >= limit_a) & (jnp.arange(n) < count)
@@ -267,7 +267,10 @@ def gbt5599_stability(acc: ArrayLike, dt: float, *, band=(0.5, 10.0), order: int
         series: also return AP(t) and the peak list (see `six_peak_criterion`).
     """
     acc = _check_1d(acc, "acc")
+    check_dt(dt)
     a = acc if prefiltered else butter_filter(acc, dt, band, "bandpass", order=order, zero_phase=zero_phase)
+    # a non-finite raw sample makes the whole record invalid (value NaN, passed False)
+    a = jnp.where(jnp.all(jnp.isfinite(acc)), a, jnp.nan)
     return six_peak_criterion(a, limit=limit, n_peaks=n_peaks, drop_edges=drop_edges, series=series)
 
 
@@ -281,8 +284,9 @@ def a_high(acc: ArrayLike, dt: float, *, band=(0.5, 10.0), order: int = 4, zero_
     skips the band-pass (e.g. to share it with `gbt5599_stability`).
     """
     acc = _check_1d(acc, "acc")
+    check_dt(dt)
     a = acc if prefiltered else butter_filter(acc, dt, band, "bandpass", order=order, zero_phase=zero_phase)
-    return percentile(jnp.abs(a), q)
+    return nan_unless_finite(percentile(jnp.abs(a), q), acc)
 
 
 # ----------------------------------------------------------------------------- EN 14363
@@ -338,7 +342,7 @@ def en14363_stability(signal: ArrayLike, dt: float, *, speed: float, f0, quantit
     f0 = jnp.asarray(f0, dtype=float)
     x = butter_filter(signal, dt, (f0 - halfwidth, f0 + halfwidth), "bandpass", order=order, zero_phase=zero_phase)
     rms = sliding_rms(x, nw, ns)
-    return _assess(jnp.max(rms), limit, rms)
+    return _assess(nan_unless_finite(jnp.max(rms), signal), limit, rms)
 
 
 # ----------------------------------------------------------------------------- quasi-static forces
@@ -359,7 +363,7 @@ def track_shift_force(sum_y: ArrayLike, dt: float, *, speed: float, static_wheel
         limit = alpha * (10e3 + 2.0 * jnp.asarray(static_wheel_load) / 3.0)
     nw, ns = _distance_windows(speed, dt, window, step)
     series = sliding_mean(_lowpass(sum_y, dt, lowpass, order, zero_phase), nw, ns)
-    return _assess(_two_sided(series, q), limit, series)
+    return _assess(nan_unless_finite(_two_sided(series, q), sum_y), limit, series)
 
 
 def derailment_coefficient(Y: ArrayLike, Q: ArrayLike, dt: float, *, speed: float, limit: float = 0.8,
@@ -377,7 +381,7 @@ def derailment_coefficient(Y: ArrayLike, Q: ArrayLike, dt: float, *, speed: floa
     ratio = Y / jnp.maximum(Q, q_floor)
     nw, ns = _distance_windows(speed, dt, window, step)
     series = sliding_mean(_lowpass(ratio, dt, lowpass, order, zero_phase), nw, ns)
-    return _assess(_two_sided(series, q), limit, series)
+    return _assess(nan_unless_finite(_two_sided(series, q), Y, Q), limit, series)
 
 
 def wheel_unloading(Q: ArrayLike, dt: float, *, static_load: ArrayLike | None = None, limit: float = 0.8,
@@ -390,9 +394,10 @@ def wheel_unloading(Q: ArrayLike, dt: float, *, static_load: ArrayLike | None = 
     (GB/T dynamic; 0.65 quasi-static; unverified defaults).
     """
     Q = _check_1d(Q, "Q")
+    check_dt(dt)
     q0 = jnp.mean(Q) if static_load is None else jnp.asarray(static_load, dtype=Q.dtype)
     series = (q0 - _lowpass(Q, dt, lowpass, order, zero_phase)) / q0
-    return _assess(percentile(series, q), limit, series)
+    return _assess(nan_unless_finite(percentile(series, q), Q, q0), limit, series)
 
 
 def wheelset_lateral_force(sum_y: ArrayLike, dt: float, *, axle_load: ArrayLike | None = None,
@@ -406,9 +411,10 @@ def wheelset_lateral_force(sum_y: ArrayLike, dt: float, *, axle_load: ArrayLike 
     (unverified defaults).
     """
     sum_y = _check_1d(sum_y, "sum_y")
+    check_dt(dt)
     if limit is None:
         if axle_load is None:
             raise ValueError("wheelset_lateral_force needs axle_load (or limit)")
         limit = a + b * jnp.asarray(axle_load)
     series = jnp.abs(_lowpass(sum_y, dt, lowpass, order, zero_phase))
-    return _assess(percentile(series, q), limit, series)
+    return _assess(nan_unless_finite(percentile(series, q), sum_y), limit, series)
