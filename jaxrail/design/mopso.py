@@ -10,7 +10,8 @@ Seeds 000 (suspension parameters of a high-speed car against ride comfort at low
 stability at high conicity and a hollow-wear index) and 001 (tread-profile points against a
 target equivalent-conicity function) use this adaptive-grid MOPSO ("AGA-MOPSO").  As in
 `nsga2`, ``objective`` receives the whole swarm u (N, d) per iteration, every objective is
-**minimised**, and a particle whose objectives are not all finite is *infeasible*: it never
+**minimised**, and a particle whose objectives are not all finite, or whose status failed
+(``objective`` may return ``(objectives, status)``, see `nsga2`), is *infeasible*: it never
 enters the archive, never replaces a feasible personal best and never stops the run.
 
 One iteration, for every particle i (r₁, r₂ uniform in [0, 1] per variable)::
@@ -158,7 +159,8 @@ def mopso(objective: Callable[[Array], Array], dimension: int, *, key, populatio
     Args:
         objective: u (N, d) → objectives (N, M) (minimised), evaluated once per iteration
             on the whole swarm (host call: may be jitted, vmapped or sharded).
-            Non-finite entries mark a particle infeasible (see the module docstring).
+            Non-finite entries mark a particle infeasible; so does a failed status when it
+            returns ``(objectives, status)`` (integer 0 or True = success, as in `nsga2`).
         dimension: d (with a `DesignSpace`: ``space.dimension``).
         key: a `jax.random` key (the run is reproducible from it).
         population: swarm size N (Coello et al. 2004: 100).
@@ -199,11 +201,10 @@ def mopso(objective: Callable[[Array], Array], dimension: int, *, key, populatio
                          f"{c_global}")
     key, k0 = jax.random.split(key)
     X = jnp.asarray(_initial_population(k0, initial, N, d, "mopso"), jnp.result_type(float))
-    F = _evaluate(objective, np.asarray(X), owner="mopso")
+    F, feas = _evaluate(objective, np.asarray(X), owner="mopso")
     M = F.shape[1]
     if float(grid) ** M >= 2 ** 31:
         raise ValueError(f"mopso: grid^M = {grid}^{M} overflows int32; use fewer grid divisions")
-    feas = np.all(np.isfinite(F), axis=1)
     Fj, feasj = jnp.asarray(np.where(feas[:, None], F, 0.0)), jnp.asarray(feas)
     V = jnp.zeros_like(X)
     P, PF, Pfeas = X, Fj, feasj
@@ -232,9 +233,8 @@ def mopso(objective: Callable[[Array], Array], dimension: int, *, key, populatio
         X, V = _move(km, X, V, P, AX, AF, Amask, jnp.asarray(g, X.dtype), iterations=G, divisions=int(grid),
                      inertia=float(inertia), c_personal=float(c_personal), c_global=float(c_global),
                      mutation=float(mutation))
-        F = _evaluate(objective, np.asarray(X), M, owner="mopso")
+        F, feas = _evaluate(objective, np.asarray(X), M, owner="mopso")
         evals += N
-        feas = np.all(np.isfinite(F), axis=1)
         Fj, feasj = jnp.asarray(np.where(feas[:, None], F, 0.0)), jnp.asarray(feas)
         P, PF, Pfeas = _update_best(kb, X, Fj, feasj, P, PF, Pfeas)
         AX, AF, Amask = _update_archive(ka, AX, AF, Amask, X, Fj, feasj, int(grid))

@@ -12,8 +12,11 @@ function or a sharded batch helper (`jaxrail.stability.critical_speed_batch`,
 `jaxrail.parallel.population_map`).
 
 Conventions: every objective is **minimised** (negate a quantity to maximise it, e.g.
-−ζ).  A member whose objectives are not all finite (a failed solve, a flagged status) is
-*infeasible*: every feasible member dominates it, it is never preferred in a tournament
+−ζ).  ``objective`` returns the objectives (N, M), or a pair ``(objectives, status)``
+where ``status`` (N,) is either a boolean "feasible" flag or an integer status whose
+success value is 0 (a simulation's or `critical_speed`'s ``status``: pass the success
+test, e.g. ``res.converged``, when success is not 0).  A member whose objectives are not
+all finite, or whose status failed, is *infeasible*: every feasible member dominates it, it is never preferred in a tournament
 over a feasible one, and it never enters the reported front while feasible members
 exist; it never stops the run.  Variation follows Deb's reference implementation:
 binary tournaments on (rank, crowding distance), simulated binary crossover (SBX,
@@ -239,16 +242,24 @@ class ParetoResult(eqx.Module):
         return self.objectives[self.pareto_mask]
 
 
-def _survive(X, F, n_keep):
+def _survive(X, F, feasible, n_keep):
     """NumPy survivors (X, F, feasible, rank, crowding); infeasible objectives set to +inf."""
-    feasible = np.all(np.isfinite(F), axis=1)
+    feasible = np.asarray(feasible, bool) & np.all(np.isfinite(F), axis=1)
     out = _survivors(jnp.asarray(X), jnp.asarray(np.where(feasible[:, None], F, np.inf)), jnp.asarray(feasible),
                      n_keep)
     return tuple(np.asarray(a) for a in out)
 
 
 def _evaluate(objective, X, M=None, owner="nsga2"):
-    F = np.asarray(objective(jnp.asarray(X)), dtype=float)
+    """Objectives (N, M) and feasibility (N,): finite objectives and, when ``objective``
+    returns ``(F, status)``, a passing status (True, or integer 0)."""
+    out = objective(jnp.asarray(X))
+    status = None
+    if isinstance(out, tuple):
+        if len(out) != 2:
+            raise ValueError(f"{owner}: objective must return F or (F, status), got a tuple of {len(out)}")
+        out, status = out
+    F = np.asarray(out, dtype=float)
     if F.ndim == 1:
         F = F[:, None]
     if F.ndim != 2 or F.shape[0] != X.shape[0]:
@@ -256,7 +267,18 @@ def _evaluate(objective, X, M=None, owner="nsga2"):
                          f"{X.shape}, got {F.shape}")
     if M is not None and F.shape[1] != M:
         raise ValueError(f"{owner}: objective returned {F.shape[1]} objectives, first call returned {M}")
-    return F
+    feasible = np.all(np.isfinite(F), axis=1)
+    if status is not None:
+        st = np.asarray(status)
+        if st.shape != (X.shape[0],):
+            raise ValueError(f"{owner}: status must have shape ({X.shape[0]},), got {st.shape}")
+        if st.dtype == bool:
+            feasible = feasible & st
+        elif np.issubdtype(st.dtype, np.integer):
+            feasible = feasible & (st == 0)
+        else:
+            raise ValueError(f"{owner}: status must be boolean (feasible) or integer (0 = success), got {st.dtype}")
+    return F, feasible
 
 
 def _initial_population(key, initial, N, d, owner):
@@ -280,7 +302,8 @@ def nsga2(objective: Callable[[Array], Array], dimension: int, *, key, populatio
     Args:
         objective: u (N, d) → objectives (N, M) (minimised), evaluated once per generation
             on the whole population (host call: may be jitted, vmapped or sharded).
-            Non-finite entries mark a member infeasible (see the module docstring).
+            Non-finite entries mark a member infeasible; so does a failed status when it
+            returns ``(objectives, status)`` (see the module docstring).
         dimension: d (with a `DesignSpace`: ``space.dimension``).
         key: a `jax.random` key (the run is reproducible from it).
         population: N (even numbers pair every parent; Deb uses multiples of 4).
@@ -307,10 +330,10 @@ def nsga2(objective: Callable[[Array], Array], dimension: int, *, key, populatio
         raise ValueError(f"nsga2: mutation probability must be in [0, 1], got {mutation}")
     key, k0 = jax.random.split(key)
     X = _initial_population(k0, initial, N, d, "nsga2")
-    F = _evaluate(objective, X)
+    F, ok = _evaluate(objective, X)
     M = F.shape[1]
     evals = N
-    X, F, feas, rank, crowd = _survive(X, F, N)
+    X, F, feas, rank, crowd = _survive(X, F, ok, N)
     history = []
 
     def result():
@@ -322,9 +345,10 @@ def nsga2(objective: Callable[[Array], Array], dimension: int, *, key, populatio
         key, kg = jax.random.split(key)
         Y = np.asarray(_offspring(kg, jnp.asarray(X), jnp.asarray(rank), jnp.asarray(crowd), eta_c=eta_crossover,
                                   eta_m=eta_mutation, crossover=crossover, mutation=mutation))
-        FY = _evaluate(objective, Y, M)
+        FY, okY = _evaluate(objective, Y, M)
         evals += N
-        X, F, feas, rank, crowd = _survive(np.concatenate([X, Y]), np.concatenate([F, FY]), N)
+        X, F, feas, rank, crowd = _survive(np.concatenate([X, Y]), np.concatenate([F, FY]),
+                                           np.concatenate([feas, okY]), N)
         history.append(F[(rank == 0) & feas])
         if callback is not None:
             callback(g + 1, result())
