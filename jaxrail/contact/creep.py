@@ -22,6 +22,8 @@ Sign conventions
       Fx = -f11 xi,  Fy = -f22 eta - f23 phi,  Mz = f23 eta - f33 phi
 
   in the linear range (f_ij from `jaxrail.contact.kalker.creep_coefficients`).
+* At a normal load N <= 0 (lift-off) the forces vanish: the saturating laws are bounded
+  by mu softplus(N) (~1e-3 N), KalkerLinear, which does not saturate, is gated to zero.
 * ``a`` is the contact semi-axis along the rolling direction, ``b`` the
   lateral one (`jaxrail.contact.hertz.hertz_ellipse`).
 
@@ -115,6 +117,7 @@ class CreepLaw(eqx.Module):
 
     _needs_kalker: ClassVar[bool] = True
     _blocked: ClassVar[bool] = True  # large batches evaluated in cache-sized blocks
+    _load_gate: ClassVar[bool] = False  # forces set to 0 where the raw normal load is <= 0
 
     def __call__(
         self,
@@ -170,11 +173,15 @@ class CreepLaw(eqx.Module):
     def _evaluate(self, law, vals, speed, coeffs) -> CreepForces:
         """Elementwise evaluation (``law``: self with leaves in the call dtype)."""
         vals = dict(vals)
+        raw_load = vals.pop("normal_load")
         # lift-off (traced N < 0): softplus, kept > 0 where it underflows
-        vals["N"] = softplus(vals.pop("normal_load"), self.load_eps) + 1e-9 * self.load_eps
+        vals["N"] = softplus(raw_load, self.load_eps) + 1e-9 * self.load_eps
         if coeffs is None and self._needs_kalker:
             coeffs = kalker_coefficients(vals["a"] / vals["b"], vals["nu"], scheme=getattr(self, "scheme", "contact"))
         Fx, Fy, Mz = law._forces(speed=speed, coeffs=coeffs, **vals)
+        if self._load_gate:  # a law that does not saturate with N: no load, no force
+            loaded = raw_load > 0
+            Fx, Fy, Mz = (jnp.where(loaded, F, jnp.zeros((), F.dtype)) for F in (Fx, Fy, Mz))
         xi, eta, phi = vals["xi"], vals["eta"], vals["phi"]
         wear = -(Fx * xi + Fy * eta)
         return CreepForces(Fx, Fy, Mz, wear, wear - Mz * phi)
@@ -283,6 +290,8 @@ class KalkerLinear(CreepLaw):
     mu: Array = eqx.field(converter=_as_float, default=0.4)
     scheme: str = eqx.field(static=True, default="contact")
     load_eps: float = eqx.field(static=True, default=1e-3)
+
+    _load_gate: ClassVar[bool] = True
 
     def __check_init__(self):
         _positive("kalker_factor", "KalkerLinear")(self.kalker_factor)
