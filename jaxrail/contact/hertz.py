@@ -54,7 +54,9 @@ measured error against the exact method is documented in docs/hertz.md
 
 Limits (documented, smooth): curvature ratios beyond ``RATIO_MAX`` = 1e5
 (theta < 0.36 deg, near-conformal or near-flat contacts) are clamped by a
-smooth floor on the smaller curvature sum and flagged ``valid = False``;
+smooth floor on the smaller curvature sum and flagged ``valid = False``; so is
+a contact whose semi-axis exceeds ``SIZE_MAX`` = 0.5 times the smallest radius
+of curvature in its direction (near-conformal: the half-space assumption fails);
 negative normal loads (lift-off inside traced code) are replaced by a softplus
 of width ``load_eps`` so the ellipse shrinks to ~0 with finite derivatives.
 With concrete inputs, negative loads, non-positive radii and non-positive
@@ -117,6 +119,11 @@ _G8_COEFFS = (
     -0.7994494463723785, 0.4282023611138711, -0.18482317299886872, 0.0938120103150456,
     -0.05554237505285368,
 )
+
+
+#: largest semi-axis relative to the smallest radius of curvature in its direction for which
+#: a contact is flagged ``valid`` (Hertz's half-space assumption; conformal contacts exceed it).
+SIZE_MAX = 0.5
 
 
 def _is_concrete(*xs) -> bool:
@@ -300,8 +307,10 @@ class HertzContact(NamedTuple):
         approach: normal approach (sum of both bodies' deflection) delta [m].
         p0: maximum contact pressure 3N/(2 pi a b) [Pa].
         valid: bool, False where the inputs were outside the Hertz range
-            (curvature ratio > RATIO_MAX or non-positive curvature sums, or a
-            negative load); the other fields are then finite, clamped values.
+            (curvature ratio > RATIO_MAX, non-positive curvature sums, a semi-axis
+            above SIZE_MAX times the smallest radius of curvature in its direction
+            -- a near-conformal contact --, or a negative load); the other fields are
+            then finite, clamped values.
     """
 
     a: Array
@@ -384,7 +393,12 @@ def _hertz_core(N, Rw, kwy, kry, krx, Em, nu, *, method, load_eps):
     approach = g8 * q ** (2.0 / 3.0) * (A_eff + B_eff) ** (1.0 / 3.0)
     p0 = 1.5 * N_eff / (jnp.pi * a * b)
     ratio = jnp.maximum(A, B) / jnp.minimum(A, B)
-    valid = (A > 0) & (B > 0) & (ratio <= RATIO_MAX) & (N >= 0)
+    # half-space assumption: each semi-axis at most SIZE_MAX times the smallest radius of
+    # curvature in its direction (a near-conformal contact has b of the order of the radii)
+    k_y = jnp.maximum(jnp.abs(kwy), jnp.abs(kry))
+    k_x = jnp.maximum(jnp.abs(1.0 / Rw), jnp.abs(krx))
+    small = (b * k_y <= SIZE_MAX) & (a * k_x <= SIZE_MAX)
+    valid = (A > 0) & (B > 0) & (ratio <= RATIO_MAX) & (N >= 0) & small
     return HertzContact(a, b, approach, p0, valid)
 
 
