@@ -28,20 +28,31 @@ inputs are built with ``jax.make_array_from_callback`` and results gathered with
 
 Resumable runs: ``checkpoint=directory`` writes every finished chunk to
 ``directory/chunk_00000.npz`` … (atomically; process 0 only) beside a manifest that
-fingerprints the run (population size, chunk size, a SHA-256 of the shared and member
-leaves: arrays by content, options by value, functions by name).  Calling again with the same arguments loads the finished chunks and evaluates
-only the missing ones, so a study interrupted after hours resumes where it stopped; a
-directory that holds a different run is refused with an error.  The function itself is
-not fingerprinted: use one directory per study.
+fingerprints the run: population size, chunk size and a SHA-256 over ``fn``, ``shared``
+and ``members`` -- their tree structure, static fields and options by value, arrays by
+dtype, shape and content, and callables (``fn``, ``where=``, objectives) by qualified
+name, code (byte code, constants, names) and closure values -- plus the optional
+``run_id`` (name a run whose callables the code hash cannot tell apart, e.g. callable
+objects with hidden state).  Each chunk file also stores the run fingerprint and its
+chunk index.  Calling again with the same arguments loads the finished chunks and
+evaluates only the missing ones, so a study interrupted after hours resumes where it
+stopped.  Refused with a ``ValueError`` naming the path: a directory that holds a
+different run, chunk files without ``manifest.json``, a chunk of another run or with
+another index, and an unreadable (truncated, corrupt) chunk file -- delete that file
+to recompute its chunk, or the directory to start over.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
+import re
 import sys
 import time
+import types
+import zipfile
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -124,20 +135,91 @@ def _to_host(tree):
     return eqx.combine(jax.tree.map(np.asarray, dyn), st)
 
 
+_MAX_DEPTH = 12
+
+
+def _hash_code(h, code: types.CodeType, depth: int, seen: set) -> None:
+    h.update(code.co_code)
+    h.update(repr(code.co_names).encode())
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            _hash_code(h, c, depth + 1, seen)
+        else:
+            h.update(f"{type(c).__name__}:{c!r}".encode())
+
+
+def _hash_obj(h, x, depth: int = 0, seen: set | None = None) -> None:
+    """Canonical, process-independent hash of a pytree with its static parts: structure
+    (types, field names, dict keys), arrays by content, callables by qualified name, code
+    and closure values, other values by repr."""
+    seen = set() if seen is None else seen
+    if depth > _MAX_DEPTH:
+        h.update(b"<deep>")
+        return
+    if x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
+        h.update(f"{type(x).__name__}:{x!r};".encode())
+        return
+    if eqx.is_array(x) or isinstance(x, (np.ndarray, np.generic)):
+        a = np.ascontiguousarray(np.asarray(x))
+        h.update(f"arr:{a.dtype.str}{a.shape};".encode())
+        h.update(a.tobytes())
+        return
+    if isinstance(x, jax.ShapeDtypeStruct):
+        h.update(f"sds:{x.dtype}{x.shape};".encode())
+        return
+    if id(x) in seen:
+        h.update(b"<cycle>")
+        return
+    seen = seen | {id(x)}
+    t = type(x)
+    h.update(f"<{t.__module__}.{t.__qualname__}>".encode())
+    if isinstance(x, dict):
+        for k in sorted(x, key=repr):
+            h.update(f"key:{k!r}".encode())
+            _hash_obj(h, x[k], depth + 1, seen)
+    elif isinstance(x, (list, tuple)):
+        h.update(f"len:{len(x)}".encode())
+        for v in x:
+            _hash_obj(h, v, depth + 1, seen)
+    elif dataclasses.is_dataclass(x) and not isinstance(x, type):   # equinox Modules: every field, static too
+        for f in dataclasses.fields(x):
+            h.update(f"field:{f.name}".encode())
+            _hash_obj(h, getattr(x, f.name, None), depth + 1, seen)
+    elif isinstance(x, types.MethodType):
+        _hash_obj(h, x.__func__, depth + 1, seen)
+        _hash_obj(h, x.__self__, depth + 1, seen)
+    elif isinstance(x, types.FunctionType):
+        h.update(f"fn:{x.__module__}.{x.__qualname__}".encode())
+        _hash_code(h, x.__code__, depth, seen)
+        _hash_obj(h, x.__defaults__, depth + 1, seen)
+        for cell in x.__closure__ or ():
+            try:
+                v = cell.cell_contents
+            except ValueError:       # empty cell
+                v = None
+            _hash_obj(h, v, depth + 1, seen)
+    elif hasattr(x, "func") and hasattr(x, "args") and hasattr(x, "keywords"):   # functools.partial
+        _hash_obj(h, (x.func, x.args, x.keywords), depth + 1, seen)
+    elif callable(x) and hasattr(x, "__wrapped__"):   # jax.jit, functools.wraps
+        _hash_obj(h, x.__wrapped__, depth + 1, seen)
+    elif callable(x):
+        h.update(f"fn:{getattr(x, '__module__', '')}.{getattr(x, '__qualname__', t.__qualname__)}".encode())
+    else:
+        leaves, treedef = jax.tree.flatten(x)
+        if len(leaves) == 1 and leaves[0] is x:   # an opaque leaf (its repr, without memory addresses)
+            h.update(re.sub(r" at 0x[0-9a-fA-F]+", "", repr(x)).encode())
+        else:
+            h.update(repr(treedef).encode())
+            for v in leaves:
+                _hash_obj(h, v, depth + 1, seen)
+
+
 def _fingerprint(*trees) -> str:
-    """SHA-256 of the leaves: arrays by dtype, shape and bytes; functions by qualified name;
-    other leaves (numbers, strings, None-free options) by repr."""
+    """SHA-256 of the trees: structure and static fields, arrays by dtype, shape and bytes,
+    callables by qualified name + code + closure values, other values by repr."""
     h = hashlib.sha256()
     for tree in trees:
-        for x in jax.tree.leaves(tree):
-            if eqx.is_array(x):
-                a = np.ascontiguousarray(np.asarray(x))
-                h.update(f"{a.dtype.str}{a.shape}".encode())
-                h.update(a.tobytes())
-            elif callable(x):
-                h.update(f"fn:{getattr(x, '__module__', '')}.{getattr(x, '__qualname__', type(x).__name__)}".encode())
-            else:
-                h.update(f"{type(x).__name__}:{x!r}".encode())
+        _hash_obj(h, tree)
     return h.hexdigest()
 
 
@@ -147,9 +229,19 @@ class _Checkpoint:
     def __init__(self, directory, manifest: dict, label: str):
         self.dir = Path(directory)
         self.writer = jax.process_index() == 0
+        self.label = label
+        self.fingerprint = manifest["fingerprint"]
         path = self.dir / "manifest.json"
+        if not path.exists() and self.dir.is_dir() and any(self.dir.glob("chunk_*.npz")):
+            raise ValueError(f"{label}: checkpoint directory {str(self.dir)!r} holds chunk files but no "
+                             f"manifest.json, so they cannot be matched to this run; delete the directory "
+                             f"(or its chunk_*.npz files) to start over")
         if path.exists():
-            old = json.loads(path.read_text())
+            try:
+                old = json.loads(path.read_text())
+            except (OSError, ValueError) as e:
+                raise ValueError(f"{label}: checkpoint manifest {str(path)!r} is unreadable ({e}); delete the "
+                                 f"directory to start over") from None
             if old != manifest:
                 diff = {k: (old.get(k), v) for k, v in manifest.items() if old.get(k) != v}
                 raise ValueError(f"{label}: checkpoint directory {str(self.dir)!r} holds a different run "
@@ -171,19 +263,34 @@ class _Checkpoint:
         path = self._path(k)
         if not path.exists():
             return None
-        with np.load(path) as z:
-            return [z[f"arr_{i}"] for i in range(len(z.files))]
+        try:
+            with np.load(path) as z:
+                names = set(z.files)
+                if "run_fingerprint" not in names or "chunk_index" not in names:
+                    raise ValueError("no run fingerprint or chunk index stored")
+                fp, idx = str(z["run_fingerprint"]), int(z["chunk_index"])
+                n_arr = sum(1 for name in names if name.startswith("arr_"))
+                leaves = [z[f"arr_{i}"] for i in range(n_arr)]
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{self.label}: checkpoint chunk {str(path)!r} is unreadable or incomplete ({e}); "
+                             f"delete this file to recompute chunk {k}, or the directory to start over") from None
+        if fp != self.fingerprint or idx != k:
+            raise ValueError(f"{self.label}: checkpoint chunk {str(path)!r} belongs to "
+                             f"{'another run' if fp != self.fingerprint else f'chunk {idx}'}, not chunk {k} of this "
+                             f"run; delete this file to recompute it, or the directory to start over")
+        return leaves
 
     def save(self, k: int, out):
         if self.writer:
             leaves = jax.tree.leaves(eqx.filter(out, eqx.is_array))
-            self._atomic(self._path(k), lambda f: np.savez(f, *leaves))
+            self._atomic(self._path(k), lambda f: np.savez(f, *leaves, run_fingerprint=np.asarray(self.fingerprint),
+                                                           chunk_index=np.asarray(k)))
 
 
 def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, chunk_size: int | None = None,
                    devices: Sequence | None = None, progress: bool = False, label: str = "population_map",
                    unit: tuple[str, float] = ("member", 1.0), pad_to_chunk: bool = False,
-                   checkpoint: str | os.PathLike | None = None) -> Any:
+                   checkpoint: str | os.PathLike | None = None, run_id: str | None = None) -> Any:
     """``fn(shared, member)`` for every member, sharded across ``devices`` and in chunks.
 
     Args:
@@ -206,6 +313,8 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
         checkpoint: a directory: finished chunks are stored there and a repeated call
             with the same shared/members/chunk size evaluates only the missing chunks
             (resumable studies; see the module docstring).
+        run_id: optional name of the run, stored in the checkpoint fingerprint (for
+            callables whose identity the code hash cannot see).
 
     Returns:
         ``fn``'s output with a leading axis B, as NumPy arrays on the host.
@@ -220,8 +329,9 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
     n_chunks = -(-n // chunk)
     ck = None
     if checkpoint is not None:
-        ck = _Checkpoint(checkpoint, {"version": 1, "members": n, "chunk_size": chunk, "chunks": n_chunks,
-                                      "fingerprint": _fingerprint(shared, members)}, label)
+        ck = _Checkpoint(checkpoint, {"version": 2, "members": n, "chunk_size": chunk, "chunks": n_chunks,
+                                      "run_id": run_id, "fingerprint": _fingerprint(fn, shared, members, run_id)},
+                         label)
     template = None
     results = []
     t_start = time.perf_counter()
