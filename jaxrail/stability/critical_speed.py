@@ -59,7 +59,7 @@ STATUS = ("converged (Newton on the Hopf system)",
           "converged (regula-falsi fallback)",
           "no crossing in bracket: damped above the threshold at every sweep speed (speed = upper bracket)",
           "below the threshold already at the lower bracket (speed = lower bracket)",
-          "not converged (speed = best estimate)",
+          "not converged (speed = NaN)",
           "non-finite state matrix in the sweep")
 _NO_MODE = 10.0   # margin reported when no oscillatory mode qualifies
 
@@ -68,7 +68,8 @@ class CriticalSpeed(eqx.Module):
     """Result of `critical_speed` (fields may carry leading batch axes).
 
     Attributes:
-        speed: critical speed [m/s] (a bound for statuses 2 and 3, see `STATUS`).
+        speed: critical speed [m/s] (a bound for statuses 2 and 3, see `STATUS`; NaN for the
+            failure statuses 4 and 5, as is ``frequency``).
             Differentiable w.r.t. every array leaf of the model (zero tangent unless
             converged).
         frequency: damped frequency of the critical mode [Hz].
@@ -705,6 +706,11 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     # mode label of the critical mode
     e, amp = _energy(lam_s[None], phi[:, None], meta, inertia)
     kcode = classify(lam_s[None], e, amp, meta)[0]
-    return CriticalSpeed(speed=speed, frequency=jnp.abs(jnp.imag(lam_s)) / (2 * jnp.pi), eigenvalue=lam_s,
+    # failure statuses (4 not converged, 5 non-finite) report NaN, never a plausible speed
+    failed = (status == CS_NOT_CONVERGED) | (status == CS_NONFINITE)
+    speed = jnp.where(failed, jnp.asarray(jnp.nan, speed.dtype), speed)
+    freq = jnp.abs(jnp.imag(lam_s)) / (2 * jnp.pi)
+    freq = jnp.where(failed, jnp.asarray(jnp.nan, freq.dtype), freq)
+    return CriticalSpeed(speed=speed, frequency=freq, eigenvalue=lam_s,
                          mode=phi, kind_code=kcode, status=status, iterations=(it_N + it_F).astype(jnp.int32),
                          bracket=jnp.stack([vL, vR]), threshold=jnp.asarray(zt, dtype), residual=res)
