@@ -167,6 +167,24 @@ def _as_arrays(table_or_delta_r: Any) -> tuple[Array, Array]:
     return y, dr
 
 
+def _table_ok(table_or_delta_r: Any, owner: str):
+    """None for a (y, delta_r) pair; for a table, raise if concretely unconverged, else its
+    traced all-converged flag (an invalid table gives NaN and ``valid=False``)."""
+    conv = getattr(table_or_delta_r, "converged", None)
+    if conv is None:
+        return None
+    from jaxrail.contact.table import check_table_converged
+    check_table_converged(table_or_delta_r, owner)
+    return jnp.all(jnp.asarray(conv))
+
+
+def _refuse(res: _Res, ok) -> _Res:
+    if ok is None:
+        return res
+    nan = lambda x: jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype))  # noqa: E731
+    return _Res(nan(res.lam), nan(res.centre), nan(res.y_min), nan(res.y_max), res.valid & ok, res.extrapolated)
+
+
 def _check(method: str, interpolation: str) -> None:
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -398,9 +416,11 @@ def _run(table_or_delta_r, amplitude, method, interpolation, n_quad, end_slope) 
     _check(method, interpolation)
     if n_quad < 8:
         raise ValueError(f"n_quad must be >= 8, got {n_quad}")
+    ok = _table_ok(table_or_delta_r, "conicity")
     y, dr = _as_arrays(table_or_delta_r)
     end_slope = jnp.asarray(jnp.nan if end_slope is None else end_slope, y.dtype)
-    return _core(y, dr, jnp.asarray(amplitude, y.dtype), end_slope, method, interpolation, int(n_quad))
+    return _refuse(_core(y, dr, jnp.asarray(amplitude, y.dtype), end_slope, method, interpolation, int(n_quad)),
+                   ok)
 
 
 # ---------------------------------------------------------------- public API
@@ -608,6 +628,7 @@ def characterise(
     Definitions in `ConicityCharacteristics`.  Differentiable (except the
     class code and the flags) and vmappable over Δr batches.
     """
+    ok = _table_ok(table_or_delta_r, "characterise")
     y, dr = _as_arrays(table_or_delta_r)
     grids = [_CS3_GRID, _CG3_GRID, _K_GRID, _SLOPE_GRID]
     amps = jnp.asarray(np.concatenate(grids), y.dtype)
@@ -626,6 +647,10 @@ def characterise(
     k = jnp.sqrt(jnp.mean((l16 - jnp.mean(l16)) ** 2))
     dln = jnp.sign(l4 - l2) * k
     min_slope = jnp.min(slope)
+    if ok is not None:   # an unconverged (traced) table: every characteristic NaN, valid False
+        nan = lambda x: jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype))  # noqa: E731
+        c3, cs3, cg3, l16, k, dln, min_slope = map(nan, (c3, cs3, cg3, l16, k, dln, min_slope))
+        l2, l4 = nan(l2), nan(l4)
     return ConicityCharacteristics(
         c3=c3,
         cs3=cs3,
@@ -638,5 +663,5 @@ def characterise(
         lambda_g=c3 - dln,
         min_slope=min_slope,
         has_negative_slope=min_slope < 0,
-        valid=jnp.all(res.valid),
+        valid=jnp.all(res.valid) & (True if ok is None else ok),
     )

@@ -58,7 +58,7 @@ from jaxtyping import Array, ArrayLike
 from jaxrail._linalg import solve_small
 from jaxrail._spline import CubicSpline
 from jaxrail.contact.profile import Profile
-from jaxrail.contact.table import ContactTable
+from jaxrail.contact.table import ContactTable, check_table_converged
 
 _FAR = 1.0  # gap assigned to candidates with no rail below them [m]
 
@@ -470,6 +470,7 @@ def geometry(
     smoothing: float | None = None,
     iterations: int = 20,
     name: str | None = None,
+    allow_unconverged: bool = False,
 ) -> ContactTable:
     """Rigid 2-D contact geometry of a wheelset on a track, tabulated over lateral shift.
 
@@ -523,6 +524,10 @@ def geometry(
             the weights span several candidates.  ``None`` (default): rigid
             contact as described above.
         iterations: safeguarded-Newton iterations on the wheelset roll (static).
+        allow_unconverged: return a concrete table with unconverged nodes instead of
+            raising (for diagnosis; ``table.valid`` is then False).  Under ``jit``/``vmap``
+            nothing can raise: check ``table.valid`` (conicity and `VehicleModel` refuse
+            an invalid table).
 
     Returns:
         `ContactTable` on ``linspace(-y_max, y_max, n)``.
@@ -533,7 +538,9 @@ def geometry(
 
     Raises:
         ValueError: profiles of the wrong kind, a rail that does not reach
-            ``gauge_depth`` below its top on the gauge side, bad sizes.
+            ``gauge_depth`` below its top on the gauge side, bad sizes; with concrete
+            inputs, any node whose contact solve did not converge (the message gives the
+            count and the likely cause: gauge, flange back or cant).
     """
     wl, wr = _split(wheel, "wheel")
     rl, rr = _split(rail, "rail")
@@ -547,6 +554,16 @@ def geometry(
         raise ValueError(f"geometry: n must be >= 5, got {n}")
     if not y_max > 0:
         raise ValueError(f"geometry: y_max must be > 0, got {y_max}")
+    for nm, val in (("gauge", gauge), ("cant", cant), ("flange_back", flange_back), ("r0", r0),
+                    ("tape_offset", tape_offset), ("rail_origin", rail_origin)):
+        if val is None:
+            continue
+        try:
+            arr = np.asarray(val, dtype=float)
+        except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+            continue
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"geometry: {nm} must be finite, got {val!r}")
     same_rail = rl is rr
     rl = _trim_rail(rl, cant, gauge_depth, "rail", rail_origin is None)
     rr = rl if same_rail else _trim_rail(rr, cant, gauge_depth, "rail (right)", rail_origin is None)
@@ -575,7 +592,23 @@ def geometry(
     numbers["cant_included_l"] = jnp.asarray(rl.cant_included, dtype)
     numbers["cant_included_r"] = jnp.asarray(rr.cant_included, dtype)
     table = _geometry_core(arrays, numbers, **config)
-    return dataclasses.replace(table, name=name or f"{wl.name}/{rl.name}")
+    table = dataclasses.replace(table, name=name or f"{wl.name}/{rl.name}")
+    if not allow_unconverged:
+        hint = ""
+        try:
+            g, fb, c = float(gauge), float(flange_back), float(cant)
+            hint = f" (gauge {g} m, flange_back {fb} m, gauge - flange_back {g - fb:.4g} m, cant {c:.4g})"
+        except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+            pass
+        check_table_converged(table, "geometry", hint)
+    if rail_origin is None:
+        # flange backs outside the gauge faces: the wheels cannot sit on the rails
+        placed = numbers["flange_back"] < numbers["gauge"]
+        if _concrete(placed) and not bool(placed) and not allow_unconverged:
+            raise ValueError(f"geometry: flange_back ({float(flange_back)} m) must be smaller than gauge "
+                             f"({float(gauge)} m): the flange backs sit between the rails (standard 1.360 < 1.435 m)")
+        table = dataclasses.replace(table, converged=table.converged & placed)
+    return table
 
 
 @eqx.filter_jit

@@ -299,6 +299,19 @@ class ContactTable(eqx.Module):
         i = INTERPOLATED_FIELDS.index("delta_r")
         return _evaluate_uniform(self.y, self.delta_r[None], self.spline_m[i:i + 1], yq)[0]
 
+    @property
+    def valid(self) -> Array:
+        """True where every node of the table converged (a bool per table of a batch).
+
+        A table built under ``jit``/``vmap`` from bad inputs (gauge, flange back, cant) has
+        ``valid`` False; `equivalent_conicity`, `characterise` and `VehicleModel` refuse it
+        (NaN and ``valid=False`` under tracing, ``ValueError`` with concrete tables)."""
+        return jnp.all(self.converged, axis=-1)
+
+    def check_converged(self, owner: str = "ContactTable") -> None:
+        """``ValueError`` naming how many nodes did not converge (concrete tables; traced pass)."""
+        check_table_converged(self, owner)
+
     def summary(self) -> dict:
         """Plain-Python summary for CLI/reporting (concrete tables only)."""
         return {
@@ -309,6 +322,21 @@ class ContactTable(eqx.Module):
             "two_point_nodes": int(np.sum(np.asarray(self.two_point_left) | np.asarray(self.two_point_right))),
             "all_converged": bool(np.all(np.asarray(self.converged))),
         }
+
+
+def check_table_converged(table, owner: str, hint: str = "") -> None:
+    """Raise a ``ValueError`` when a concrete table has unconverged nodes (name, count, cause)."""
+    conv = getattr(table, "converged", None)
+    if conv is None or not _concrete(conv):
+        return
+    c = np.asarray(conv)
+    bad = int(np.size(c) - np.count_nonzero(c))
+    if bad:
+        raise ValueError(
+            f"{owner}: contact table {getattr(table, 'name', '')!r} has {bad} of {np.size(c)} nodes that did not "
+            f"converge, so its delta_r, angles and curvatures are meaningless{hint}; likely cause: the gauge, "
+            f"flange_back or cant given to geometry (the wheels must sit on the rails: gauge - flange_back is "
+            f"about 0.07 m for standard track), or profiles that do not touch")
 
 
 def _concrete(x) -> bool:
