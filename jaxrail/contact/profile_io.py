@@ -62,6 +62,7 @@ def _parse_simpack(path: Path, text: str) -> tuple[np.ndarray, np.ndarray, dict,
     header: dict[str, str] = {}
     options: dict[str, str] = {}
     points: list[tuple[float, float]] = []
+    lines: list[int] = []
     section = None
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.split("!", 1)[0].strip()
@@ -87,6 +88,7 @@ def _parse_simpack(path: Path, text: str) -> tuple[np.ndarray, np.ndarray, dict,
                 points.append((float(parts[0]), float(parts[1])))
             except ValueError:
                 _fail(path, f"line {lineno}: non-numeric point {raw.strip()!r}")
+            lines.append(lineno)
     # the comment option contains '!'-free text inside quotes; recover it from the raw text
     m = re.search(r"^\s*comment\s*=\s*'([^']*)'", text, flags=re.MULTILINE | re.IGNORECASE)
     if m:
@@ -94,6 +96,7 @@ def _parse_simpack(path: Path, text: str) -> tuple[np.ndarray, np.ndarray, dict,
     if not points:
         _fail(path, "no 'point.begin … point.end' block with points (is this a SIMPACK .prw/.prr file?)")
     pts = np.asarray(points, dtype=float)
+    header["_lines"] = np.asarray(lines, dtype=int)
     return pts[:, 0], pts[:, 1], header, options
 
 
@@ -106,8 +109,10 @@ def _opt(options, key, default, path):
         _fail(path, f"option {key} = {options[key]!r} is not a number")
 
 
-def _apply_simpack_options(y, z, options, path):
-    """SIMPACK processing options in their numbered order; returns (y, z) in metres, z down."""
+def _apply_simpack_options(y, z, options, path, lines=None, units_f=None):
+    """SIMPACK processing options in their numbered order; returns (y, z) in metres, z down
+    (and the file line of every kept point)."""
+    lines = np.arange(1, y.size + 1) if lines is None else lines
     y = y + _opt(options, "shift.y", 0.0, path)
     z = z + _opt(options, "shift.z", 0.0, path)
     ang = _opt(options, "rotate", 0.0, path) / _opt(options, "units.ang.f", 1.0, path)
@@ -121,21 +126,22 @@ def _apply_simpack_options(y, z, options, path):
         keep &= (y >= ymin) & (y <= ymax)
     if zmin < zmax:
         keep &= (z >= zmin) & (z <= zmax)
-    y, z = y[keep], z[keep]
+    y, z, lines = y[keep], z[keep], lines[keep]
     if int(_opt(options, "mirror.y", 0, path)):
         y = -y
     if int(_opt(options, "mirror.z", 0, path)):
         z = -z
     if int(_opt(options, "inversion", 0, path)):
-        y, z = y[::-1], z[::-1]
-    f = _opt(options, "units.len.f", 1000.0, path)
+        y, z, lines = y[::-1], z[::-1], lines[::-1]
+    f = _opt(options, "units.len.f", 1000.0, path) if units_f is None else units_f
     if not f > 0:
         _fail(path, f"units.len.f must be positive, got {f}")
-    return y / f, z / f
+    return y / f, z / f, lines
 
 
-def _read_columns(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, np.ndarray]:
+def _read_columns(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rows = []
+    lines = []
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
         if not line:
@@ -150,10 +156,39 @@ def _read_columns(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, n
         if len(vals) < 2:
             _fail(path, f"line {lineno}: expected two columns y, z, got {raw.strip()!r}")
         rows.append(vals[:2])
+        lines.append(lineno)
     if not rows:
         _fail(path, "no data rows")
     a = np.asarray(rows, dtype=float)
-    return a[:, 0], a[:, 1]
+    return a[:, 0], a[:, 1], np.asarray(lines, dtype=int)
+
+
+def _check_order(y, lines, path):
+    """Points must run monotonically in y (either way): a reversal is a folded profile
+    (not single-valued in y), an equal y a duplicate point; both name the file line."""
+    d = np.diff(y)
+    for i in np.nonzero(np.abs(d) <= MERGE_TOL)[0]:
+        _fail(path, f"line {lines[i + 1]}: duplicate point, y = {y[i + 1] * 1e3:.6g} mm equals the y of line "
+                    f"{lines[i]}; remove one of them")
+    if d.size and np.any(np.sign(d) != np.sign(d[0])):
+        i = int(np.nonzero(np.sign(d) != np.sign(d[0]))[0][0])
+        _fail(path, f"line {lines[i + 1]}: the profile folds back (y runs "
+                    f"{'up' if d[0] > 0 else 'down'} until line {lines[i]}, then turns at y = {y[i] * 1e3:.6g} mm); "
+                    f"a profile must be single-valued in y")
+
+
+#: plausible extent of a profile in metres (width in y, height in z): outside it the length
+#: units of the file are almost certainly wrong.
+_WIDTH_RANGE = (0.01, 0.5)
+_HEIGHT_MAX = 0.3
+
+
+def _check_units(y, z, kind, path, units):
+    width, height = float(np.ptp(y)), float(np.ptp(z))
+    if not (_WIDTH_RANGE[0] <= width <= _WIDTH_RANGE[1]) or height > _HEIGHT_MAX:
+        _fail(path, f"read as {units}, the {kind} profile is {width * 1e3:.4g} mm wide and {height * 1e3:.4g} mm "
+                    f"high (a wheel or rail is 10-500 mm wide); the file's length units look wrong: pass "
+                    f"units='m' or units='mm' to load_profile")
 
 
 def _sorted_unique(y, z, path):
@@ -184,7 +219,8 @@ def _default_rail_cant(fmt, path: Path, comment: str) -> float:
 
 
 def load_profile(path: str | os.PathLike, kind: str | None = None, format: str | None = None,
-                 name: str | None = None, cant_included: float | None = None) -> Profile:
+                 name: str | None = None, cant_included: float | None = None,
+                 units: str | None = None) -> Profile:
     """Read a wheel or rail profile file into a `Profile` (SI metres, z up, y toward the field side).
 
     Args:
@@ -197,10 +233,15 @@ def load_profile(path: str | os.PathLike, kind: str | None = None, format: str |
         name: label; defaults to the file stem.
         cant_included: inclination already in the rail data (e.g. 1/40); default
             as described in the module docstring.  Must be 0 for wheels.
+        units: length unit of the file, ``"mm"`` or ``"m"``; default: mm for ``.dat``
+            and ``.csv``, ``units.len.f`` for SIMPACK files.  The loaded profile must be
+            10-500 mm wide and at most 300 mm high, else ``ValueError`` suggesting it.
 
     Raises:
-        ValueError: unknown format or kind, kind contradicting the file header,
-            missing kind, malformed lines, too few points, non-finite values.
+        ValueError: unknown format or kind, kind contradicting the file header, a
+            SIMPACK header ``type`` contradicting the extension (pass ``kind=``), missing
+            kind, malformed lines, too few points, non-finite values, a folded profile
+            or a duplicate y (naming the line), implausible units.
         FileNotFoundError: the file does not exist.
     """
     path = Path(path)
@@ -216,6 +257,8 @@ def load_profile(path: str | os.PathLike, kind: str | None = None, format: str |
         _fail(path, f"unknown format {format!r}; expected one of {_FORMATS}")
     if kind is not None and kind not in ("wheel", "rail"):
         _fail(path, f"kind must be 'wheel' or 'rail', got {kind!r}")
+    if units is not None and units not in ("mm", "m"):
+        _fail(path, f"units must be 'mm' or 'm', got {units!r}")
     text = path.read_text(encoding="utf-8", errors="replace")
     comment = ""
     if format == "simpack":
@@ -227,18 +270,32 @@ def load_profile(path: str | os.PathLike, kind: str | None = None, format: str |
             if t not in ("0", "1"):
                 _fail(path, f"header type must be 0 (rail) or 1 (wheel), got {t!r}")
             file_kind = "wheel" if t == "1" else "rail"
-        file_kind = file_kind or _EXT_KIND.get(ext)
+        ext_kind = _EXT_KIND.get(ext)
+        if kind is None and file_kind is not None and ext_kind is not None and file_kind != ext_kind:
+            _fail(path, f"header type = {header['type'].strip()} says {file_kind!r} but the extension {ext} says "
+                        f"{ext_kind!r}; pass kind='wheel' or kind='rail'")
+        stated = {k for k in (file_kind, ext_kind) if k is not None}
         if kind is None:
-            kind = file_kind
-        elif file_kind is not None and kind != file_kind:
-            _fail(path, f"kind={kind!r} contradicts the file (header/extension says {file_kind!r})")
-        y, z = _apply_simpack_options(y, z, options, path)
+            kind = file_kind or ext_kind
+        elif stated and kind not in stated:
+            _fail(path, f"kind={kind!r} contradicts the file (header/extension says {(file_kind or ext_kind)!r})")
+        y, z, lines = _apply_simpack_options(y, z, options, path, header["_lines"],
+                                             None if units is None else (1000.0 if units == "mm" else 1.0))
         z = -z  # SIMPACK/CONTACT canonical z is down; jaxrail z is up
+        units = units or f"units.len.f = {_opt(options, 'units.len.f', 1000.0, path):g} per m"
     else:
-        y, z = _read_columns(path, text, "," if format == "csv" else None)
-        y, z = y * 1e-3, z * 1e-3
+        y, z, lines = _read_columns(path, text, "," if format == "csv" else None)
+        scale = 1.0 if units == "m" else 1e-3
+        y, z = y * scale, z * scale
+        units = units or "mm"
     if kind is None:
         _fail(path, f"cannot infer kind (wheel/rail) for a {format} file; pass kind='wheel' or kind='rail'")
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
+        _fail(path, "non-finite coordinates")
+    if y.size < MIN_POINTS:
+        _fail(path, f"needs at least {MIN_POINTS} distinct points, found {y.size}")
+    _check_order(y, lines, path)
+    _check_units(y, z, kind, path, units)
     y, z = _sorted_unique(y, z, path)
     if cant_included is None:
         cant_included = _default_rail_cant(format, path, comment) if kind == "rail" else 0.0
