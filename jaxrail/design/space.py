@@ -155,7 +155,8 @@ class DesignSpace(eqx.Module):
                 raise TypeError(f"Parameter {p.name!r}: the selected leaf has dtype {dtype}; a design "
                                 f"variable must be a float leaf")
             model = eqx.tree_at(p.where, model, jnp.broadcast_to(theta[i].astype(dtype), shape))
-        return model
+        from jaxrail._validate import validate
+        return validate(model)   # concrete designs are checked like constructors (traced: skipped)
 
     def sample(self, key, n: int, method: str = "lhs") -> Float[Array, "n d"]:
         """``n`` unit-cube points: ``"lhs"`` (Latin hypercube: in every dimension each of

@@ -32,6 +32,8 @@ def check_model(model) -> None:
     for attr in ("rhs", "inputs", "layout"):
         if not hasattr(model, attr):
             raise TypeError(f"model must provide `{attr}` (the jaxrail model interface); got {type(model).__name__}")
+    from jaxrail._validate import validate
+    validate(model)   # eqx.tree_at changes are checked like constructors (concrete leaves only)
 
 
 def state_indices(model, states) -> np.ndarray:

@@ -62,6 +62,12 @@ class _IdealisedModel(eqx.Module):
 
     body: str = eqx.field(static=True, default="wheelset0")
 
+    def __check_init__(self):
+        # the factories' checks, again for eqx.tree_at changes (concrete leaves only)
+        owner = type(self).__name__
+        for k in _FIELDS:
+            _leaf(getattr(self, k), k, owner, allow_zero=k in ("ky", "kpsi"))
+
     @property
     def layout(self) -> StateLayout:
         return StateLayout.build([(self.body, "y"), (self.body, "psi")])

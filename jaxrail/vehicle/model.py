@@ -40,7 +40,9 @@ from jaxrail._linalg import solve_small
 from jaxrail._smooth import softplus
 from jaxrail.contact.creep import CreepLaw, Polach
 from jaxrail.contact.hertz import hertz_ellipse
-from jaxrail.contact.table import INTERPOLATED_FIELDS, ContactPoint, ContactTable, _evaluate_uniform
+from jaxrail._validate import validate
+from jaxrail.contact.table import (INTERPOLATED_FIELDS, ContactPoint, ContactTable, _evaluate_uniform,
+                                   check_table_converged)
 from jaxrail.vehicle.elements import (bilinear_damper_force, bilinear_damper_velocity, dead_band,
                                       dead_band_potential, progressive_stop_force, progressive_stop_potential,
                                       rotation_matrix)
@@ -146,6 +148,8 @@ class VehicleModel(eqx.Module):
                                  "tables (one per wheelset)")
             self.contact = _stack_tables(tables)
             self.per_wheelset_tables = True
+        check_table_converged(self.contact, "VehicleModel.contact")
+        validate(params)
         if creep is None:
             creep = Polach()
         if not isinstance(creep, CreepLaw):
@@ -157,6 +161,14 @@ class VehicleModel(eqx.Module):
         self.gauge_irregularity = bool(gauge_irregularity)
         self.hertz_method = hertz_method
         self.floor_height = jnp.asarray(floor_height, dtype=jnp.result_type(float))
+
+    def validate(self) -> "VehicleModel":
+        """Run every construction check again (parameters, creep law, contact table),
+        e.g. after ``eqx.tree_at``; returns self.  ``simulate`` and the stability
+        functions call it on concrete models."""
+        validate(self)
+        check_table_converged(self.contact, "VehicleModel.contact")
+        return self
 
     # ================================================================ layout
     @property

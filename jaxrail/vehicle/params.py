@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from jaxrail._validate import validate
 from jaxrail.vehicle._checks import as_leaf, check, concrete
 
 __all__ = [
@@ -40,6 +41,10 @@ def _leaf():
 
 def _check_fields(obj: eqx.Module, positive=(), nonnegative=(), **bounds) -> None:
     owner = type(obj).__name__
+    for name in (*positive, *nonnegative, *bounds):
+        v = getattr(obj, name)
+        if v is not None and concrete(v) is not None and np.ndim(v) != 0:
+            raise ValueError(f"{owner}.{name} must be a scalar, got shape {np.shape(v)}")
     for name in positive:
         check(owner, name, getattr(obj, name), positive=True)
     for name in nonnegative:
@@ -56,7 +61,12 @@ class _Replace:
             path = key.split("__")
             out = eqx.tree_at(lambda p, path=path: _get(p, path), out, as_leaf(value)
                               if not isinstance(value, eqx.Module) else value)
-        return out
+        return validate(out)   # tree_at skips __check_init__: the same checks as a constructor
+
+    def validate(self):
+        """Run every construction check on this tree (after ``eqx.tree_at`` changes);
+        returns self.  ``ValueError`` naming the field, e.g. a negative mass."""
+        return validate(self)
 
 
 def _get(obj, path):

@@ -1,0 +1,48 @@
+"""`validate(tree)`: run every construction check of the ``equinox`` modules in a pytree.
+
+Constructors check their (concrete) inputs in ``__check_init__``; ``eqx.tree_at`` and
+``jax.tree.map`` build new modules without running it.  `validate` walks a tree (modules,
+their fields -- static ones too --, lists, tuples and dicts) and runs each module's
+``__check_init__`` of every class in its MRO, so a changed design is checked the same way
+as a new one.  Traced leaves are skipped by the checks themselves (no Python control flow
+on traced values): under ``jit``/``vmap`` callers turn the same conditions into statuses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+
+__all__ = ["validate"]
+
+
+def _checks(node) -> None:
+    for cls in reversed(type(node).__mro__):
+        check = cls.__dict__.get("__check_init__")
+        if check is not None:
+            check(node)
+
+
+def validate(tree, *, _depth: int = 0, _seen: set | None = None):
+    """Run the construction checks of every module in ``tree`` (``ValueError`` naming the
+    field); returns ``tree`` unchanged, so ``model = validate(eqx.tree_at(...))`` works."""
+    seen = set() if _seen is None else _seen
+    if _depth > 16 or id(tree) in seen:
+        return tree
+    if isinstance(tree, eqx.Module):
+        seen.add(id(tree))
+        for f in dataclasses.fields(tree):
+            v = getattr(tree, f.name, None)
+            if isinstance(v, (eqx.Module, list, tuple, dict)):
+                validate(v, _depth=_depth + 1, _seen=seen)
+        _checks(tree)
+    elif isinstance(tree, (list, tuple)):
+        for v in tree:
+            if isinstance(v, (eqx.Module, list, tuple, dict)):
+                validate(v, _depth=_depth + 1, _seen=seen)
+    elif isinstance(tree, dict):
+        for v in tree.values():
+            if isinstance(v, (eqx.Module, list, tuple, dict)):
+                validate(v, _depth=_depth + 1, _seen=seen)
+    return tree
