@@ -11,7 +11,7 @@
 See docs/simulate.md.
 """
 
-from jaxrail.simulate.solution import (CONTACT_LOST, MAX_STEPS, NONFINITE, SOLVER_FAILURE, STATUS,
+from jaxrail.simulate.solution import (CONTACT_LOST, INVALID_INPUT, MAX_STEPS, NONFINITE, SOLVER_FAILURE, STATUS,
                                        STEP_SIZE_COLLAPSE, SUCCESS, Solution, status_message)
 from jaxrail.simulate.solve import RK4, SOLVERS, WHEEL_RAIL_FIELDS, simulate
 from jaxrail.simulate.batch import population_size, simulate_batch, stack
@@ -19,4 +19,4 @@ from jaxrail.simulate.constant_speed import ConstantSpeedResult, constant_speed_
 
 __all__ = ["simulate", "simulate_batch", "stack", "population_size", "constant_speed_method",
            "ConstantSpeedResult", "lateral_amplitudes", "Solution", "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
-           "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "status_message"]
+           "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "INVALID_INPUT", "status_message"]

@@ -9,7 +9,7 @@ import numpy as np
 from jaxtyping import Array
 
 __all__ = ["Solution", "STATUS", "SUCCESS", "MAX_STEPS", "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST",
-           "SOLVER_FAILURE", "status_message"]
+           "SOLVER_FAILURE", "INVALID_INPUT", "status_message"]
 
 #: the run reached t_final; every check passed
 SUCCESS = 0
@@ -23,10 +23,14 @@ NONFINITE = 3
 CONTACT_LOST = 4
 #: any other diffrax failure (e.g. the implicit solver's Newton iteration diverged)
 SOLVER_FAILURE = 5
+#: an input the eager call refuses reached a batched or traced call (e.g. a speed that is
+#: not finite and > 0 under vmap); the run's numbers mean nothing
+INVALID_INPUT = 6
 
 STATUS = {SUCCESS: "success", MAX_STEPS: "max steps reached", STEP_SIZE_COLLAPSE: "step-size collapse",
           NONFINITE: "non-finite or diverged state", CONTACT_LOST: "contact lost (wheel lift-off)",
-          SOLVER_FAILURE: "solver failure"}
+          SOLVER_FAILURE: "solver failure", INVALID_INPUT: "invalid input (speed not finite and > 0, a "
+          "non-positive mass or an unconverged contact table in a batched/traced call)"}
 
 
 def status_message(status) -> np.ndarray | str:
@@ -49,11 +53,13 @@ class Solution(eqx.Module):
             when the run was made with ``save_states=False``.
         outputs: named signals at ``ts`` (see `signal`), each of shape (n_save,).
         status: int32 code (`STATUS`): 0 success, 1 max steps, 2 step-size collapse,
-            3 non-finite/diverged state, 4 contact lost, 5 other solver failure.  Failures
-            never abort the other members of a batch.
+            3 non-finite/diverged state, 4 contact lost, 5 other solver failure, 6 invalid
+            input in a batched/traced call (what an eager call refuses).  Failures never
+            abort the other members of a batch.
         num_steps: accepted solver steps.
         min_wheel_load: smallest vertical wheel load Q [N] over the saved points and all
-            wheels (negative: lift-off; Q before the model's softplus floor).
+            wheels (negative: lift-off; Q before the model's softplus floor); NaN when a
+            reached point's Q is not finite.
         state_names: names of the state components (static).
     """
 

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from jaxrail.simulate.solution import Solution, _combine_status
+from jaxrail.simulate.solution import INVALID_INPUT, Solution, _combine_status
 
 __all__ = ["simulate", "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS"]
 
@@ -188,7 +188,28 @@ def _save_fn(model, cfg: _Config, kw):
     return fn
 
 
-def _solve(model, args, x0, t1, dt, rtol, atol, dtmin, save_ts, cfg: _Config) -> Solution:
+def _traced_model_ok(model):
+    """The eager checks that matter most, as a traced flag (a batched design with a
+    non-positive mass or an unconverged contact table gets status INVALID_INPUT)."""
+    ok = jnp.asarray(True)
+    params = getattr(model, "params", None)
+    for body in ("wheelset", "frame", "carbody"):
+        b = getattr(params, body, None)
+        for f in ("mass", "roll_inertia", "yaw_inertia"):
+            v = getattr(b, f, None)
+            if v is not None:
+                ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
+    for f in ("mass", "yaw_inertia"):      # idealised models
+        v = getattr(model, f, None)
+        if v is not None and eqx.is_array(v):
+            ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
+    conv = getattr(getattr(model, "contact", None), "converged", None)
+    if conv is not None:
+        ok = ok & jnp.all(conv)
+    return ok
+
+
+def _solve(model, args, x0, t1, dt, rtol, atol, dtmin, save_ts, cfg: _Config, bad_input=False) -> Solution:
     """The traced core: one diffeqsolve plus the status checks (jit/vmap-safe)."""
     dtype = x0.dtype
     t1 = jnp.asarray(t1, dtype)
@@ -215,7 +236,11 @@ def _solve(model, args, x0, t1, dt, rtol, atol, dtmin, save_ts, cfg: _Config) ->
     for v in saved["out"].values():
         finite &= jnp.all(jnp.where(reached, jnp.isfinite(v), True))
     min_q = jnp.min(jnp.where(reached & jnp.isfinite(saved["diag"]["min_Q"]), saved["diag"]["min_Q"], jnp.inf))
+    q_nan = jnp.any(reached & jnp.isnan(saved["diag"]["min_Q"]))
+    min_q = jnp.where(q_nan, jnp.nan, min_q)  # a NaN run: NaN, not +inf
+    finite &= ~q_nan
     status = _combine_status(sol.result, finite, min_q)
+    status = jnp.where(bad_input, INVALID_INPUT, status).astype(jnp.int32)
     names = tuple(model.state_names) if hasattr(model, "state_names") else ()
     return Solution(ts=ts, ys=saved["y"], outputs=saved["out"], status=status,
                     num_steps=jnp.asarray(sol.stats["num_accepted_steps"], jnp.int32), min_wheel_load=min_q,
@@ -294,6 +319,11 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
             v = None
         if v is not None and (v.ndim != 0 or not np.isfinite(v) or v <= 0):
             raise ValueError(f"simulate: speed must be a finite scalar > 0 m/s (or a speed profile), got {speed!r}")
+        sp = jnp.asarray(speed)
+        # the same check on a traced (batched) speed becomes status INVALID_INPUT
+        bad_input = ~(jnp.isfinite(sp) & (sp > 0)) if v is None else jnp.asarray(False)
+    else:
+        bad_input = jnp.asarray(False)
     save_ts = None
     if saveat is None:
         saveat = 0.005
@@ -325,6 +355,12 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         max_steps = _bucket(20 * n_fixed if adaptive else n_fixed)
     elif not (isinstance(max_steps, int) and max_steps > 0):
         raise ValueError(f"simulate: max_steps must be a positive int, got {max_steps!r}")
+    if hasattr(model, "validate"):
+        model.validate()     # concrete parameters and tables, as checked by the constructors
+    else:
+        from jaxrail._validate import validate
+        validate(model)
+    bad_input = bad_input | ~_traced_model_ok(model)
     if "s0" in inspect.signature(model.inputs).parameters:
         args = model.inputs(speed, track, s0)
     else:
@@ -339,4 +375,4 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
                   progress=bool(progress))
     f = jnp.result_type(float)
     return _solve_jit(model, args, x0, jnp.asarray(tf, f), jnp.asarray(dt_f, f), jnp.asarray(rtol, f),
-                      jnp.asarray(atol, f), jnp.asarray(dtmin, f), save_ts, cfg)
+                      jnp.asarray(atol, f), jnp.asarray(dtmin, f), save_ts, cfg, bad_input)
