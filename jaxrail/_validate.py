@@ -14,7 +14,21 @@ import dataclasses
 
 import equinox as eqx
 
-__all__ = ["validate"]
+__all__ = ["validate", "skip_validation"]
+
+_SKIP = [0]
+
+
+class skip_validation:
+    """Context manager: `validate` does nothing inside it (for internal probes of
+    deliberately perturbed models, e.g. the random rescalings of `jacobian_sparsity`)."""
+
+    def __enter__(self):
+        _SKIP[0] += 1
+
+    def __exit__(self, *exc):
+        _SKIP[0] -= 1
+        return False
 
 
 def _checks(node) -> None:
@@ -27,6 +41,8 @@ def _checks(node) -> None:
 def validate(tree, *, _depth: int = 0, _seen: set | None = None):
     """Run the construction checks of every module in ``tree`` (``ValueError`` naming the
     field); returns ``tree`` unchanged, so ``model = validate(eqx.tree_at(...))`` works."""
+    if _SKIP[0]:
+        return tree
     seen = set() if _seen is None else _seen
     if _depth > 16 or id(tree) in seen:
         return tree

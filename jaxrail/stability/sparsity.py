@@ -146,7 +146,9 @@ def jacobian_sparsity(model, *, states=None, speeds=(20.0, 80.0, 200.0), samples
     for m in models:
         for v in speeds:
             try:
-                A = np.asarray(jax.device_get(linearize(m, float(v), states=tuple(int(i) for i in idx))))
+                from jaxrail._validate import skip_validation
+                with skip_validation():   # the rescaled probes may leave a leaf's range (e.g. Polach kA > 1)
+                    A = np.asarray(jax.device_get(linearize(m, float(v), states=tuple(int(i) for i in idx))))
             except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError) as e:
                 raise ValueError("jacobian_sparsity needs a concrete model: call it outside jit/vmap "
                                  "(e.g. on the base design of a population)") from e
