@@ -11,7 +11,7 @@
 See docs/simulate.md.
 """
 
-from jaxrail.simulate.solution import (CONTACT_LOST, MAX_STEPS, NONFINITE, SOLVER_FAILURE, STATUS,
+from jaxrail.simulate.solution import (CONTACT_LOST, INVALID_INPUT, MAX_STEPS, NONFINITE, SOLVER_FAILURE, STATUS,
                                        STEP_SIZE_COLLAPSE, SUCCESS, Solution, status_message)
 from jaxrail.simulate.solve import RK4, SOLVERS, WHEEL_RAIL_FIELDS, simulate
 from jaxrail.simulate.batch import population_size, simulate_batch, stack
@@ -21,5 +21,6 @@ from jaxrail.simulate.decreasing_speed import (DecreasingSpeedResult, ISEMResult
 
 __all__ = ["simulate", "simulate_batch", "stack", "population_size", "constant_speed_method",
            "ConstantSpeedResult", "lateral_amplitudes",
-           "decreasing_speed_method", "DecreasingSpeedResult", "isem", "ISEMResult", "window_amplitude", "Solution", "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
-           "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "status_message"]
+           "decreasing_speed_method", "DecreasingSpeedResult", "isem", "ISEMResult", "window_amplitude", "Solution",
+           "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
+           "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "INVALID_INPUT", "status_message"]
