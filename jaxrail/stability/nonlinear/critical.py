@@ -139,8 +139,8 @@ def _ncs_primal(field, x, bracket, static, dynamic, linear_kwargs):
     n = x.shape[0]
     qn = q / jnp.max(jnp.abs(q))
     k = jnp.argmax(jnp.abs(qn[: max(1, n // 2)]))
-    br, fold_data = _cycle_branch_at(field, p_h, omega, x, qn, k, return_fold_data=True, **static, **dynamic)
-    l1 = first_lyapunov_coefficient(field, p_h, x, q, omega)
+    br, fold_data = _branch_jit(field, p_h, omega, x, qn, k, static, dynamic)
+    l1 = _lyapunov_jit(field, p_h, x, q, omega)
     nvalid = br.count
     second = jnp.where(nvalid > 1, br.parameter[1], jnp.nan)
     subcritical = second < p_h
@@ -194,10 +194,22 @@ def _ncs(field, x, bracket, opts, dynamic, linear_kwargs):
     return result_of(params)
 
 
-@eqx.filter_jit
 def _ncs_jit(field, x, bracket, opts, dynamic, linear_kwargs):
+    # Not one program: the Hopf point, l1 and the branch are compiled separately (one XLA
+    # program holding all three, with the third derivatives of a vehicle rhs, did not
+    # finish compiling in 17 min / 12 GB on the 2-core machine; the pieces compile apart).
     field = jax.lax.stop_gradient(field)
     return _ncs_primal(field, x, bracket, opts, dynamic, linear_kwargs)
+
+
+@eqx.filter_jit
+def _branch_jit(field, p_h, omega, x, qn, k, static, dynamic):
+    return _cycle_branch_at(field, p_h, omega, x, qn, k, return_fold_data=True, **static, **dynamic)
+
+
+@eqx.filter_jit
+def _lyapunov_jit(field, p_h, x, q, omega):
+    return first_lyapunov_coefficient(field, p_h, x, q, omega)
 
 
 @eqx.filter_jit
