@@ -91,7 +91,7 @@ _START, _CONTINUE, _FOLD = 0, 1, 2
 def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[Array, " N1"],
                      t_start: Float[Array, " N1"], scale: Float[Array, " N1"], *, n_points: int, h0, h_min, h_max,
                      p_bounds, monitor_limit=jnp.inf, max_folds: int = 4, fold_iterations: int = 10,
-                     rtol: float = 1e-9, atol: float = 1e-12, max_newton: int = 8, fast_steps: int = 3,
+                     rtol: float = 1e-9, atol: float = 1e-12, max_newton: int = 12, fast_steps: int = 3,
                      grow: float = 1.5, max_turn: float = 0.5, max_attempts: int | None = None) -> ArclengthResult:
     """Start, continue and refine the folds of the curve G(w) = 0, with one corrector.
 

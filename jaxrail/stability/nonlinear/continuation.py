@@ -187,8 +187,9 @@ def _cycle_branch(field, p_h, omega, x_eq, q, *, p_bounds, n_points, segments, s
                   amplitude_limit, h0, h_max, h_min, max_folds):
     n = x_eq.shape[0]
     dtype = x_eq.dtype
-    qn = q / jnp.max(jnp.abs(q))
-    k = jnp.argmax(jnp.abs(qn[: max(1, n // 2)]))                # section: the largest position component
+    pos = field.positions(n)
+    qn = q / jnp.max(jnp.abs(q[pos]))                            # unit largest position component
+    k = jnp.asarray(pos)[jnp.argmax(jnp.abs(qn[pos]))]           # section: the largest position component
     return _cycle_branch_at(field, p_h, omega, x_eq, qn, k, p_bounds=p_bounds, n_points=n_points,
                             segments=segments, steps=steps, amp_idx=amp_idx, eps=eps, amp_scale=amp_scale,
                             p_scale=p_scale, amplitude_limit=amplitude_limit, h0=h0, h_max=h_max, h_min=h_min,
@@ -200,7 +201,7 @@ def _cycle_branch_at(field, p_h, omega, x_eq, qn, k, *, p_bounds, n_points, segm
     n = x_eq.shape[0]
     dtype = x_eq.dtype
     G = cycle_problem(field, x_eq, k, n=n, segments=segments, steps=steps, amp_idx=amp_idx)
-    x0, T0, dirn = hopf_cycle_guess(x_eq, qn, omega, k, eps)
+    x0, T0, dirn = hopf_cycle_guess(x_eq, qn, omega, k, eps, field.positions(n))
     X0 = x0[None] if segments == 1 else _initial_segments(field, x0, T0, p_h, segments=segments, steps=steps)
     w_guess = jnp.concatenate([X0.reshape(-1), T0[None], p_h[None]])
     a = jnp.zeros_like(w_guess).at[:n].set(dirn / jnp.dot(dirn, dirn))

@@ -137,8 +137,9 @@ def _ncs_primal(field, x, bracket, static, dynamic, linear_kwargs):
     p_h, omega, q, hopf_ok = _hopf_of(field, bracket, x, linear_kwargs)
     p_h = jnp.where(hopf_ok, p_h, 0.5 * (bracket[0] + bracket[1]))
     n = x.shape[0]
-    qn = q / jnp.max(jnp.abs(q))
-    k = jnp.argmax(jnp.abs(qn[: max(1, n // 2)]))
+    pos = field.positions(n)
+    qn = q / jnp.max(jnp.abs(q[pos]))
+    k = jnp.asarray(pos)[jnp.argmax(jnp.abs(qn[pos]))]
     br, fold_data = _branch_jit(field, p_h, omega, x, qn, k, static, dynamic)
     l1 = _lyapunov_jit(field, p_h, x, q, omega)
     nvalid = br.count

@@ -14,6 +14,7 @@ from typing import Any, Callable
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 __all__ = ["Field", "SpeedField", "ParameterField", "FunctionField", "as_field"]
@@ -37,6 +38,11 @@ class Field(eqx.Module):
     @property
     def parameter_name(self) -> str:
         return "p"
+
+    def positions(self, n: int) -> np.ndarray:
+        """Indices of the position-like states (amplitudes and sections are set on them):
+        the first half of the n states unless the model's layout says otherwise."""
+        return np.arange(max(1, n // 2))
 
 
 class SpeedField(Field):
@@ -66,6 +72,9 @@ class SpeedField(Field):
     @property
     def parameter_name(self):
         return "speed"
+
+    def positions(self, n: int) -> np.ndarray:
+        return _layout_positions(self.model, n)
 
 
 class ParameterField(Field):
@@ -107,6 +116,9 @@ class ParameterField(Field):
     def parameter_name(self):
         return self.name
 
+    def positions(self, n: int) -> np.ndarray:
+        return _layout_positions(self.model, n)
+
 
 class FunctionField(Field):
     """``fn(x, p, theta)`` as a field; ``theta`` is a pytree of differentiable parameters.
@@ -132,6 +144,14 @@ class FunctionField(Field):
     @property
     def state_names(self):
         return self.names if self.names is not None else tuple(f"x{i}" for i in range(self.n))
+
+
+def _layout_positions(model, n: int) -> np.ndarray:
+    try:
+        idx = np.asarray(model.layout.select(kind="position"), dtype=int)
+    except Exception:  # a model without a typed layout
+        idx = np.zeros((0,), int)
+    return idx if idx.size else np.arange(max(1, n // 2))
 
 
 def as_field(system, *, track=None) -> Field:

@@ -192,16 +192,19 @@ def _hopf_point(field, x, lo, hi, *, tol, iterations):
                      x_eq=x, mode=q / jnp.linalg.norm(q), lyapunov=l1, converged=ok)
 
 
-def hopf_cycle_guess(x_eq, mode, omega, phase_index: int, amplitude):
+def hopf_cycle_guess(x_eq, mode, omega, phase_index: int, amplitude, positions=None):
     """(x0, T, direction) of the small cycle x(t) ≈ x_eq + ε Re(q e^{iωt}) at the Hopf point.
 
     q is rotated so that component ``phase_index`` is purely imaginary (the cycle crosses
-    the section x_k = x_eq,k at t = 0) and scaled so that max |Re q|, |Im q| over the states
-    is 1: ε (``amplitude``) is then the largest state excursion.  ``direction`` = Re q,
+    the section x_k = x_eq,k at t = 0) and scaled so that the largest |q_k| over the
+    ``positions`` (default the first half of the states) is 1: ε
+    (``amplitude``) is then the largest position excursion.  ``direction`` = Re q,
     the initial amplitude direction of the branch."""
     q = jnp.asarray(mode)
     qk = q[phase_index]
     q = q * (1j * jnp.conj(qk) / jnp.maximum(jnp.abs(qk), 1e-300))
-    q = q / jnp.max(jnp.abs(q))
+    n = q.shape[0]
+    pos = np.arange(max(1, n // 2)) if positions is None else np.asarray(positions)
+    q = q / jnp.max(jnp.abs(q[pos]))                  # the positions (a model's rates are ω times larger)
     x0 = jnp.asarray(x_eq) + amplitude * jnp.real(q)
     return x0, 2 * jnp.pi / omega, jnp.real(q)

@@ -54,7 +54,8 @@ def value_and_jacobian(H: Callable, u: Array, has_aux: bool = False):
 
 
 def newton(H: Callable[[Array], Array], u0: Float[Array, " N"], *, rtol: float = 1e-10, atol: float = 1e-12,
-           max_steps: int = 12, max_step: Array | None = None, has_aux: bool = False) -> NewtonResult:
+           max_steps: int = 12, max_step: Array | None = None, has_aux: bool = False,
+           ftol: float = 1e-10) -> NewtonResult:
     """Solve H(u) = 0 from u0.
 
     Args:
@@ -65,6 +66,9 @@ def newton(H: Callable[[Array], Array], u0: Float[Array, " N"], *, rtol: float =
         max_step: optional per-component bound on |Δu| (N,): a longer step is scaled
             down as a whole (a damped Newton step far from the solution).
         has_aux: H returns (residual, aux); aux of the last evaluation is returned.
+        ftol: also converged when max |H| ≤ ftol before a step (an ill-conditioned
+            Jacobian — e.g. a cycle close to its Hopf point — leaves round-off noise in
+            the step that the step test alone would never accept).
 
     Returns:
         `NewtonResult`.  jit- and vmap-safe; never raises.
@@ -87,7 +91,7 @@ def newton(H: Callable[[Array], Array], u0: Float[Array, " N"], *, rtol: float =
             du = du / jnp.maximum(ratio, 1.0)
         finite = jnp.all(jnp.isfinite(du)) & jnp.all(jnp.isfinite(r))
         u_new = jnp.where(finite, u + du, u)
-        small = finite & jnp.all(jnp.abs(du) <= atol + rtol * jnp.abs(u_new))
+        small = finite & (jnp.all(jnp.abs(du) <= atol + rtol * jnp.abs(u_new)) | (jnp.max(jnp.abs(r)) <= ftol))
         status = jnp.where(~finite, NEWTON_NONFINITE, jnp.where(small, NEWTON_CONVERGED, NEWTON_MAX_STEPS))
         return u_new, r, J, aux, k + 1, small | ~finite, status.astype(jnp.int32)
 
