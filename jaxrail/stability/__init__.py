@@ -6,6 +6,9 @@
     vc = jr.stability.critical_speed(model, bracket=(20, 150))   # differentiable
     vb = jr.stability.critical_speed_batch(model, where=..., values=...)   # sharded population
 
+Nonlinear stability (limit cycles, continuation, folds, nonlinear critical speeds) is in
+`jaxrail.stability.nonlinear` (docs/nonlinear.md).
+
 Sign convention: damping ratio ζ = −Re λ/|λ| (positive = damped).
 """
 
@@ -22,6 +25,7 @@ from jaxrail.stability.modes import (HUNTING_KINDS, KINDS, Modes, classify, damp
                                      kind_codes, min_damping_ratio, modes)
 from jaxrail.stability.root_locus import (RootLocus, root_locus, thmm, track_modes, velocity_jump,
                                           with_conicity)
+from jaxrail.stability import nonlinear  # noqa: E402  (periodic orbits, continuation, nonlinear critical speed)
 
 __all__ = ["equilibrium", "Equilibrium", "linearize", "lateral_indices", "equivalent_clearance_stiffness",
            "LATERAL_DOFS", "modes", "Modes", "eig", "classify", "damping_ratio", "frequency", "kind_codes",
