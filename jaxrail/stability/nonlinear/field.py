@@ -10,6 +10,7 @@ speed differentiates.
 
 from __future__ import annotations
 
+import abc
 from typing import Any, Callable
 
 import equinox as eqx
@@ -23,12 +24,13 @@ __all__ = ["Field", "SpeedField", "ParameterField", "FunctionField", "as_field"]
 class Field(eqx.Module):
     """Abstract autonomous vector field ``f(x, p)``: state x (n,), scalar parameter p."""
 
+    @abc.abstractmethod
     def __call__(self, x: Float[Array, " n"], p: Float[Array, ""]) -> Float[Array, " n"]:
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def equilibrium_guess(self, p) -> Float[Array, " n"]:
-        """A starting state for the equilibrium at p (zeros unless the model says otherwise)."""
-        raise NotImplementedError
+        """A starting state for the equilibrium at p."""
 
     @property
     def state_names(self) -> tuple[str, ...]:
