@@ -491,8 +491,9 @@ def critical_speed_cmd(
         raise typer.Exit(1)
     if grad:
         _progress("the exact gradient of the critical speed (second derivatives of the model)")
-        g = jax.grad(lambda p: st.critical_speed(_with_params(model, p), threshold=threshold,
-                                                 bracket=(lo, hi)).speed)(model.params)
+        # the library's one program for value and gradient: shared (persistent cache) with every
+        # other caller of the same model and options
+        g = st.critical_speed_gradient(model, threshold=threshold, bracket=(lo, hi))[1].params
         rows = []
         for (path, gi), (_, x) in zip(jax.tree_util.tree_flatten_with_path(g)[0],
                                       jax.tree_util.tree_flatten_with_path(model.params)[0]):
@@ -573,12 +574,6 @@ def _demo_stability(out: Path, quick: bool) -> dict:
     fig.savefig(out / "root_locus.png", dpi=110)
     plt.close(fig)
     return res
-
-
-def _with_params(model, params):
-    import equinox as eqx
-
-    return eqx.tree_at(lambda m: m.params, model, params)
 
 
 

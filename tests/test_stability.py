@@ -55,8 +55,11 @@ def test_idealised_analytic_critical_speed(factory, overrides):
 @pytest.mark.parametrize("factory", [jr.vehicles.single_wheelset, jr.vehicles.restrained_bogie])
 def test_idealised_gradient_matches_analytic(factory):
     model = factory()
-    g = jax.grad(lambda m: st.critical_speed(m, bracket=(5.0, 400.0)).speed)(model)
+    r, g = st.critical_speed_gradient(model, bracket=(5.0, 400.0))       # value and gradient, one program
     ga = jax.grad(lambda m: m.analytic_critical_speed())(model)
+    np.testing.assert_allclose(float(r.speed), float(model.analytic_critical_speed()), rtol=1e-9)
+    with pytest.raises(TypeError, match="hashable"):
+        st.critical_speed_gradient(model, bracket=(5.0, 400.0), kinds=["bogie_hunting"])
     for name in ("mass", "yaw_inertia", "ky", "kpsi", "f11", "f22", "r0", "l0", "conicity"):
         np.testing.assert_allclose(getattr(g, name), getattr(ga, name), rtol=1e-7, err_msg=name)
 

@@ -28,14 +28,17 @@ from jaxrail.contact import ContactTable
 PARAMS = jr.vehicles.high_speed_car()
 R0 = float(PARAMS.wheelset.radius)
 BRACKET = (20.0, 400.0)
-N_SWEEP = 8
 
 
 def car(lam):
     return jr.VehicleModel(PARAMS, ContactTable.from_conicity(lam, r0=R0, name="linear conicity"), config="lateral")
 
 
-CS = eqx.filter_jit(lambda m: st.critical_speed(m, bracket=BRACKET, n_sweep=N_SWEEP))
+# The library's own programs, with the options the README's `critical-speed --grad` command
+# uses: the CLI test, notebook 05 and this module then share their compiles through the
+# persistent cache (tests/conftest.py) instead of compiling three different lambdas.
+def CS(m):
+    return st.critical_speed(m, bracket=BRACKET)
 LIN = eqx.filter_jit(lambda m, v: st.linearize(m, v))
 
 
@@ -109,9 +112,9 @@ def test_gradient_every_parameter_leaf_vs_central_fd():
     noise of a critical speed converged to ~1e-11 relative: zero-derivative leaves are
     checked against it absolutely)."""
     m = car(0.18)
-    grad = eqx.filter_jit(eqx.filter_grad(lambda q: CS(q).speed))
-    g = grad(m)
-    v0 = float(CS(m).speed)
+    r0, g = st.critical_speed_gradient(m, bracket=BRACKET)
+    v0 = float(r0.speed)
+    assert bool(r0.converged) and abs(v0 - float(CS(m).speed)) <= 1e-10 * v0
     flat, treedef = jax.tree_util.tree_flatten_with_path(m)
     gflat = jax.tree_util.tree_leaves(g, is_leaf=lambda x: x is None)
     assert len(gflat) == len(flat)

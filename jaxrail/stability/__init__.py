@@ -18,6 +18,7 @@ from jaxrail.stability.critical_speed import (CS_FALLBACK, CS_NEWTON, CS_NO_CROS
                                               CriticalSpeed, SpeedExpansion, critical_speed, hopf_margin,
                                               speed_expansion)
 from jaxrail.stability.critical_speed_batch import critical_speed_batch
+from jaxrail.stability.critical_speed_gradient import critical_speed_gradient
 from jaxrail.stability.sparsity import Sparsity, column_colouring, jacobian_sparsity
 from jaxrail.stability.equilibrium import Equilibrium, equilibrium
 from jaxrail.stability.linearize import LATERAL_DOFS, equivalent_clearance_stiffness, lateral_indices, linearize
@@ -30,7 +31,7 @@ from jaxrail.stability import nonlinear  # noqa: E402  (periodic orbits, continu
 __all__ = ["equilibrium", "Equilibrium", "linearize", "lateral_indices", "equivalent_clearance_stiffness",
            "LATERAL_DOFS", "modes", "Modes", "eig", "classify", "damping_ratio", "frequency", "kind_codes",
            "min_damping_ratio", "KINDS", "HUNTING_KINDS", "root_locus", "RootLocus", "track_modes", "thmm",
-           "velocity_jump", "with_conicity", "critical_speed", "critical_speed_batch", "CriticalSpeed", "hopf_margin", "STATUS",
+           "velocity_jump", "with_conicity", "critical_speed", "critical_speed_batch", "critical_speed_gradient", "CriticalSpeed", "hopf_margin", "STATUS",
            "CS_NEWTON", "CS_FALLBACK", "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED",
            "CS_NONFINITE", "speed_expansion", "SpeedExpansion", "LINEARIZATIONS", "MIXED_SWEEP_RECHECK",
            "Sparsity", "jacobian_sparsity", "column_colouring"]
