@@ -368,7 +368,7 @@ def sobol_indices(fn: Callable[[Float[Array, " d"]], Array], space: DesignSpace,
                   confidence: float = 0.95, chunk_size: int | None = None, devices=None, checkpoint=None,
                   progress: bool = False, run_id: str | None = None) -> SobolResult:
     """First-order and total Sobol' indices by Monte Carlo on a Saltelli design, with
-    bootstrap confidence intervals (Saltelli et al. 2010; Jansen 1999).
+    bootstrap confidence intervals (Saltelli et al. 2010; Jansen 1999; docs/references.md).
 
     Two independent N × d samples A and B of the inputs give the N (d + 2) designs A, B and
     A_B⁽ⁱ⁾ (A with column i from B, `saltelli_design`), evaluated as **one population**
@@ -544,7 +544,8 @@ def dgsm(fn: Callable[[Float[Array, " d"]], Array], space: DesignSpace, n: int, 
          sigma: float = 1.0 / 6.0, mode: str = "reverse", chunk_size: int | None = None, devices=None,
          checkpoint=None, progress: bool = False, run_id: str | None = None) -> DGSMResult:
     """Derivative-based global sensitivity measures νᵢ = E[(∂f/∂uᵢ)²] from exact gradients,
-    with the Sobol'–Kucherenko upper bound on the total index (Sobol' & Kucherenko 2009).
+    with the Sobol'–Kucherenko upper bound on the total index (Sobol' & Kucherenko 2009,
+    docs/references.md).
 
     Each of the n designs gives its output and its whole gradient in one reverse pass
     (``mode="reverse"``, `jax.jacrev`; ``"forward"``: `jax.jacfwd`, d tangents — faster to
