@@ -9,7 +9,7 @@ carbody lateral/vertical acceleration at front/middle/rear, one bogie-frame
 lateral acceleration, one wheelset's ΣY, one wheel's Y and Q, a contact position
 and wear-number series, the six creep quantities of one contact, the forward speed.
 Indices per run (20): Sperling lateral + vertical at front and rear (GB/T form),
-N_MV at front/middle/rear (y, z; Wd/Wb by FFT) and seed 003's norm, GB/T 5599
+N_MV at front/middle/rear (y, z; Wd/Wb by FFT) and [Bogie-GSA]'s norm, GB/T 5599
 max AP(t) and longest run, A_high, EN 14363 frame-acceleration and ΣY stability,
 track shift force, Y/Q, wheel unloading, wheelset lateral force, HWI (exact),
 Γ_W, DELR.
@@ -46,7 +46,7 @@ DT = 1.0 / FS
 SPEED = 300 / 3.6     # m/s, EN 14363 windows
 Q0 = 65e3             # static wheel load [N]
 M_BOGIE = 2400.0      # kg
-F0 = 3.5              # Hz (seed 001)
+F0 = 3.5              # Hz ([Loco-hunting])
 CHANNELS = ["ay_f", "az_f", "ay_m", "az_m", "ay_r", "az_r", "frame", "sumY", "Y", "Q", "yc", "tg",
             "Fx", "Fy", "Mz", "xi", "eta", "phi", "v"]
 INDICES = ["W_lat_front", "W_vert_front", "W_lat_rear", "W_vert_rear", "nmv_front", "nmv_middle", "nmv_rear",

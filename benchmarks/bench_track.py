@@ -5,7 +5,7 @@
 Synthesis: German-low, four channels, 2000 m at ds = 0.125 m (16001 points per
 channel, FFT harmonic set), a batch of seeds; NumPy baseline: the same
 random-phase FFT synthesis with numpy.fft, one sample at a time.  Also the
-direct harmonic sum (300 harmonics, seed 001's ride setting) and the cost of
+direct harmonic sum (300 harmonics, [Loco-hunting]'s ride setting) and the cost of
 evaluating a curved irregular `Track` (TrackState at many s, as a time
 integrator does).  Prints a table and writes benchmarks/results/bench_track.json.
 """

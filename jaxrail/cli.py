@@ -175,9 +175,10 @@ def _print_report(rep: dict, title: str, *, legend: bool = True) -> None:
                f"{s['two_point_nodes']} two-point nodes, converged: {s['all_converged']}")
     if legend:   # abbreviations spelled out once per output
         typer.echo("  (tan γe: equivalent conicity at amplitude A (EN 15302); C3 = tan γe at 3 mm; Cs3, Cg3: its means "
-                   "over 0.5-3 mm and 3-7 mm; class: seed 001's conicity class (Cs3 vs C3, Cg3 vs C3); K, λG: seed 002's "
-                   "spread of tan γe over 1-6 mm and its corrected C3, λG = C3 - sign(λ4 - λ2)·K; 'seed 00x' are the "
-                   "reference papers listed in docs/)")
+                   "over 0.5-3 mm and 3-7 mm; class: the conicity class (Cs3 vs C3, Cg3 vs C3) of 'Investigating "
+                   "hunting stability failure in a high-speed locomotive'; K, λG: Zhang et al. 2025's spread of tan γe "
+                   "over 1-6 mm and its corrected C3, "
+                   "λG = C3 - sign(λ4 - λ2)·K; the papers are listed in docs/references.md)")
 
 
 def _plot(rep: dict, path: Path) -> None:
@@ -245,7 +246,7 @@ def demo(
     out: Path = typer.Option(Path("demo_output"), help="folder for the figures and the summary"),
     quick: bool = typer.Option(False, help="smaller sizes"),
 ):
-    """Built-in study: S1002/UIC60 at 1:40 and 1:20, the seed 002 hollow-wear series W1–W5,
+    """Built-in study: S1002/UIC60 at 1:40 and 1:20, the hollow-wear series W1–W5 of Zhang et al. (2025),
     the gradient of C3 with respect to hollow-wear depth, a short irregular-track run, and the
     root locus and critical speed of the high-speed car on S1002/UIC60; writes figures and a
     JSON summary."""
@@ -272,18 +273,19 @@ def demo(
         reps[label] = rep
         _print_report(rep, f"\nS1002 on UIC60, cant {label}, gauge 1435 mm", legend=label == "1:40")
         summary[f"S1002/UIC60 {label}"] = {k: rep[k] for k in ("C3", "Cs3", "Cg3", "class", "lambda_G")}
-    worn = contact.seed002_wear_series(profiles=True)
-    _progress("the contact tables of the five worn wheels (seed 002: the hollow-wear reference paper)")
+    worn = contact.hollow_wear_series(profiles=True)
+    _progress("the contact tables of the five worn wheels (Zhang et al. 2025, hollow wear)")
     tables = [contact.geometry(p, rail, n=201 if quick else 401) for p in worn]
     amps = np.round(np.arange(0.5, 7.51, 0.25), 6) * 1e-3
     lams = np.stack([np.asarray(contact.conicity_function(t, amps)) for t in tables])
-    typer.echo("\nseed 002 hollow-wear series W1-W5 on UIC60 1:40 (C3: equivalent conicity at 3 mm, λG: seed 002's "
+    typer.echo("\nhollow-wear series W1-W5 of Zhang et al. 2025, 'The Impact of Hollow Wear on the Stability of "
+               "High-Speed Railway Vehicles', on UIC60 1:40 (C3: equivalent conicity at 3 mm, λG: their "
                "corrected conicity, negative slope: conicity falling with amplitude):")
     for lbl, t in zip(("W1", "W2", "W3", "W4", "W5"), tables):
         ch = contact.characterise(t)
         typer.echo(f"  {lbl}: C3 = {float(ch.c3):.3f}  λG = {float(ch.lambda_g):.3f}  "
                    f"negative slope: {bool(ch.has_negative_slope)}")
-        summary[f"seed002 {lbl}"] = {"C3": float(ch.c3), "lambda_G": float(ch.lambda_g),
+        summary[f"Zhang2025 {lbl}"] = {"C3": float(ch.c3), "lambda_G": float(ch.lambda_g),
                                      "negative_slope": bool(ch.has_negative_slope)}
 
     def c3_of_depth(depth):
@@ -302,7 +304,7 @@ def demo(
     plot_conicity_function(reps["1:40"]["amplitudes"], [reps["1:40"]["conicity"], reps["1:20"]["conicity"]],
                            labels=["UIC60 1:40", "UIC60 1:20"], ax=axs[1])
     plot_conicity_function(amps, lams, labels=["W1", "W2", "W3", "W4", "W5"], ax=axs[2])
-    axs[2].set_title("seed 002 hollow-wear series")
+    axs[2].set_title("hollow-wear series (Zhang et al. 2025)")
     fig.tight_layout()
     fig.savefig(out / "contact_conicity.png", dpi=110)
     plt.close(fig)
@@ -442,7 +444,7 @@ def critical_speed_cmd(
     vehicle: str = typer.Option("high_speed_car", help=f"preset: {', '.join(_VEHICLES)}"),
     conicity: Optional[float] = typer.Option(None, help="linear contact of this equivalent conicity (0.005-1)"),
     threshold: float = typer.Option(0.0, help="damping-ratio threshold ζ (0: Hopf point, the linear stability "
-                                    "limit; seed 001 uses 0.05) (0-0.5)"),
+                                    "limit; the locomotive hunting paper uses 0.05) (0-0.5)"),
     bracket_kmh: str = typer.Option("72:1440", help="search bracket lo:hi [km/h] (default 20-400 m/s); without a "
                                     f"crossing the upper end is widened once to {_WIDEN_KMH:.0f} km/h"),
     grad: bool = typer.Option(False, help="also print dv_crit/dθ for every parameter, ranked by elasticity "

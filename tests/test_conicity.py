@@ -317,7 +317,7 @@ def test_conicity_class_table():
 
 
 def test_characterise_en15302_cases():
-    """Seed-style characteristics of the Annex E cases are finite and self-consistent."""
+    """Paper-style characteristics of the Annex E cases are finite and self-consistent."""
     for i in (2, 3, 7):
         y, dr = to_lib(*load_case(i)[:2])
         ch = C.characterise((y, dr))

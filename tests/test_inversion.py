@@ -1,6 +1,6 @@
 """Worn-tread inversion (`jaxrail.contact.inversion`, issue 2 item 4).
 
-Seed 001 requirement: RMS conicity error < 0.005 for targets of each of the six
+[Loco-hunting] requirement: RMS conicity error < 0.005 for targets of each of the six
 classes at C3 = 0.4, from S1002 on UIC60 1:40.  The full six-class run takes
 about 2-3 minutes on the 2-core machine (measured RMS 0.0007-0.0023, see
 docs/conicity.md); here one class (HL, high below 3 mm and falling above it,
@@ -14,19 +14,19 @@ import numpy as np
 import pytest
 
 from jaxrail.contact import equivalent_conicity, geometry, perturb, s1002, uic60
-from jaxrail.contact.inversion import SEED001_AMPLITUDES, construct_tread, invert_tread, seed001_targets
+from jaxrail.contact.inversion import CONICITY_CLASS_AMPLITUDES, conicity_class_targets, construct_tread, invert_tread
 
-AMPS = jnp.asarray(SEED001_AMPLITUDES)
+AMPS = jnp.asarray(CONICITY_CLASS_AMPLITUDES)
 
 
 @pytest.fixture(scope="module")
 def result():
-    target = seed001_targets()["HL"]
+    target = conicity_class_targets()["HL"]
     return target, invert_tread(target, max_iter=4)
 
 
 def test_targets_have_c3_and_class_offsets():
-    t = seed001_targets(c3=0.4)
+    t = conicity_class_targets(c3=0.4)
     assert set(t) == {"HH", "HL", "MH", "ML", "LH", "LL"}
     for name, lam in t.items():
         assert lam.shape == (5,)
@@ -40,7 +40,7 @@ def test_targets_have_c3_and_class_offsets():
 def test_hl_target_reached(result):
     target, res = result
     # measured 0.0014 (n = 121 table; 0.0029 for the same profile on a 401-node table over
-    # +-10 mm); seed 001's requirement is 0.005
+    # +-10 mm); [Loco-hunting]'s requirement is 0.005
     assert float(res.rms) < 0.003
     assert bool(res.converged)
     np.testing.assert_allclose(np.asarray(res.conicity), target, rtol=0, atol=0.006)

@@ -1,5 +1,5 @@
 """jaxrail.metrics.comfort: Sperling single-tone closed form and multi-tone rule, the §6.1
-weighting table, EN 12299 Cc / N_MV on tones, seed 003's norm, vmap, jit."""
+weighting table, EN 12299 Cc / N_MV on tones, [Bogie-GSA]'s norm, vmap, jit."""
 
 import jax
 import jax.numpy as jnp

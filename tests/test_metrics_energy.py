@@ -1,4 +1,4 @@
-"""jaxrail.metrics.energy: DELR (seed 001 eq. 6) and dissipated power/energy integrals."""
+"""jaxrail.metrics.energy: DELR ([Loco-hunting] eq. 6) and dissipated power/energy integrals."""
 
 import jax
 import jax.numpy as jnp
@@ -19,7 +19,7 @@ def test_delr_linear_coast_down():
     expected = (v[-1] ** 2 - 90.0 ** 2) / (2 * 20.0)
     np.testing.assert_allclose(float(E.delr(v, DT)), expected, rtol=1e-13)
     np.testing.assert_allclose(float(E.delr_from_speeds(90.0, v[-1], 20.0)), expected, rtol=1e-13)
-    assert float(E.delr(v, DT)) < 0  # as written in the seed: negative when the vehicle loses speed
+    assert float(E.delr(v, DT)) < 0  # as written in the paper: negative when the vehicle loses speed
     # predetermined v0 and a final-speed average that removes a ripple
     ripple = v + 0.02 * np.sin(2 * np.pi * 5.0 * t)
     avg = float(E.delr(ripple, DT, v0=90.0, final_window=1.0))

@@ -189,7 +189,7 @@ def test_derailment_and_unloading():
     h = S.wheelset_lateral_force(Y, DT, axle_load=2 * Q0)
     np.testing.assert_allclose(float(h.value), np.max(np.abs(Y)))
     np.testing.assert_allclose(float(h.limit), 10e3 + 2 * Q0 / 3)
-    h15 = S.wheelset_lateral_force(Y, DT, axle_load=2 * Q0, a=15e3)  # seed 004: 15 + P0/3
+    h15 = S.wheelset_lateral_force(Y, DT, axle_load=2 * Q0, a=15e3)  # [Li-yaw]: 15 + P0/3
     np.testing.assert_allclose(float(h15.limit), 15e3 + 2 * Q0 / 3)
 
 

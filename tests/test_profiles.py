@@ -13,8 +13,8 @@ from jaxrail.contact.profile import Profile
 from jaxrail.contact.profile_io import load_profile, mbench_s1002, mbench_uic60, save_profile_csv
 from jaxrail.contact.standard_profiles import (S1002_JOINTS_MM, e1_60, s1002, s1002_height_mm, uic60,
                                                uic60_depth_mm, uic60_geometry)
-from jaxrail.contact.wear import (SEED002_TABLE1, fit_seed002_row, hollow_metrics, hollow_wear, perturb,
-                                  perturbation, seed002_wear_series, wear_shape)
+from jaxrail.contact.wear import (HOLLOW_WEAR_TABLE1, fit_hollow_wear_row, hollow_metrics, hollow_wear,
+                                  hollow_wear_series, perturb, perturbation, wear_shape)
 
 
 from reference_data import shared_data
@@ -221,16 +221,16 @@ def test_hollow_wear_identity_and_depth():
     assert hollow_metrics(W, W)["hollow_depth"] == 0.0  # new S1002 tread is not hollow
 
 
-def test_seed002_series():
-    rows = seed002_wear_series()
+def test_hollow_wear_series():
+    rows = hollow_wear_series()
     assert [r["label"] for r in rows] == ["W1", "W2", "W3", "W4", "W5"]
-    for r, p in zip(rows, seed002_wear_series(profiles=True)):
+    for r, p in zip(rows, hollow_wear_series(profiles=True)):
         m = hollow_metrics(p, W)
         assert m["wear_depth"] == pytest.approx(r["wear_depth"], abs=2e-6)
         assert m["hollow_depth"] == pytest.approx(r["hollow_depth"], abs=2e-6)
-    # the stored fit is what fit_seed002_row produces (one row, to keep the test short)
-    _, Wd, H, h = SEED002_TABLE1[4]
-    np.testing.assert_allclose(fit_seed002_row(W, Wd, H, h), [rows[4][k] for k in ("depth", "width", "centre")],
+    # the stored fit is what fit_hollow_wear_row produces (one row, to keep the test short)
+    _, Wd, H, h = HOLLOW_WEAR_TABLE1[4]
+    np.testing.assert_allclose(fit_hollow_wear_row(W, Wd, H, h), [rows[4][k] for k in ("depth", "width", "centre")],
                                atol=1e-8)
 
 

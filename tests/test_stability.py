@@ -1,7 +1,7 @@
 """jaxrail.stability: linearisation, modes, root loci, critical speed (issue 6).
 
 References: REFERENCES.md §5.1–5.3 (analytic kinematic wavelengths and critical speeds),
-fine bisection on the eigenvalues, central finite differences, seed 001 eq. 7.
+fine bisection on the eigenvalues, central finite differences, [Loco-hunting] eq. 7.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def test_linearize_exact_and_lateral_block():
         assert np.min(np.abs(lf - l)) < 1e-8 * max(1.0, abs(l))
 
 
-def test_equivalent_clearance_stiffness_seed001_eq7():
+def test_equivalent_clearance_stiffness_loco_hunting_eq7():
     K = 5.1e6
     amps = np.array([0.5, 0.75, 1.0, 8.5, 0.3]) * 1e-3
     keq = np.asarray(st.equivalent_clearance_stiffness(K, amps))
@@ -184,14 +184,14 @@ def test_damping_ratio_gradient_fixed_speed_vs_fd():
     h = 1e-4 * k0
     fd = (f(k0 + h) - f(k0 - h)) / (2 * h)
     np.testing.assert_allclose(g, fd, rtol=1e-5)
-    # the seed 004 objectives at low/high conicity, gradient w.r.t. the whole model
+    # the [Li-yaw] objectives at low/high conicity, gradient w.r.t. the whole model
     gm = jax.grad(lambda m: st.min_damping_ratio(st.with_conicity(m, 0.05), 80.0, states=LAT))(CAR)
     assert np.isfinite(float(gm.kpsi_p)) and float(gm.kpsi_p) != 0.0
 
 
 # --------------------------------------------------------------------------- root locus
 def test_root_locus_tracking_continuity():
-    """Seed-000-style sweep 100–900 km/h (17 points): every link k → k+1 of a tracked
+    """[EMU-wear]-style sweep 100–900 km/h (17 points): every link k → k+1 of a tracked
     locus is the link the 4× finer sweep makes over the same interval; links where the
     coarse eigenvectors change a lot (MAC < 0.97, mode veering that a 50 km/h step cannot
     resolve) are allowed to differ, and must be rare."""
@@ -218,7 +218,7 @@ def test_root_locus_tracking_continuity():
         # two bogies may rotate inside their 2-D eigenspace)
         assert np.mean(np.asarray(rf.mac)[:, np.asarray(rf.upper[0])] > 0.9) > 0.98
     assert n_amb <= 0.02 * n_links, (n_amb, n_links)   # measured: 7 of 466, all at MAC < 0.97
-    # conicity path (seed 001 Fig. 9 style) is continuous too
+    # conicity path ([Loco-hunting] Fig. 9 style) is continuous too
     rc = st.root_locus(CAR, np.linspace(0.1, 1.5, 29), update="conicity", speed=200 / 3.6, states=LAT)
     assert rc.parameter_name == "conicity" and float(np.min(np.asarray(rc.mac)[:, np.asarray(rc.upper[0])])) > 0.8
 

@@ -75,7 +75,7 @@ def test_gradient_in_radius_and_vmap_over_tracks():
 
 
 def test_quasi_static_helpers():
-    v = 70 / 3.6   # seed 004: R300, 125 mm, 70 km/h
+    v = 70 / 3.6   # [Li-yaw]: R300, 125 mm, 70 km/h
     aq = float(T.quasi_static_acceleration(R, H, v))
     np.testing.assert_allclose(aq, v**2 / R - 9.81 * H / 1.5, rtol=1e-14)
     np.testing.assert_allclose(aq, 0.44278807, rtol=1e-7)
@@ -89,7 +89,7 @@ def test_quasi_static_helpers():
         st = T.curve(R, H, length=LB, transition=LT, direction=d)(S0 + LT + LB / 2)
         np.testing.assert_allclose(float(T.track_plane_acceleration(st.curvature, st.roll, v)), sgn * aq,
                                    rtol=1e-13)
-    # cant from speed and cant deficiency (seed 000 style)
+    # cant from speed and cant deficiency ([EMU-wear] style)
     tr = T.curve(5000.0, speed=350 / 3.6, cant_deficiency=0.110, length=1000.0, transition=600.0)
     h = float(T.angle_to_cant(-tr.roll_body))
     np.testing.assert_allclose(float(T.cant_deficiency(5000.0, h, 350 / 3.6)), 0.110, rtol=1e-12)
@@ -121,7 +121,7 @@ def test_constant_speed():
         T.ConstantSpeed(0.0)
 
 
-def test_linear_speed_seed001():
+def test_linear_speed_decreasing_profile():
     p = T.LinearSpeed(700 / 3.6, -5.56, 100 / 3.6, smoothing=0.5)
     t = jnp.linspace(0.0, 40.0, 4001)
     v = np.asarray(p.speed(t))
@@ -152,22 +152,22 @@ def test_linear_speed_seed001():
             T.LinearSpeed(**args)
 
 
-# ----------------------------------------------------------------------------- seed presets
-def test_seed_presets():
-    sc = T.seed000_curve()
+# ---------------------------------------------------------------------------- paper presets
+def test_paper_presets():
+    sc = T.r5000_curve()
     h = float(T.angle_to_cant(-sc.track.roll_body))
     np.testing.assert_allclose(h, 1.5 * (350 / 3.6) ** 2 / (9.81 * 5000.0) - 0.110, rtol=1e-12)   # 179.1 mm
     np.testing.assert_allclose(h, 0.17906, atol=1e-5)
     np.testing.assert_allclose(float(T.cant_deficiency(5000.0, h, sc.speed.v)), 0.110, rtol=1e-12)
-    sc4 = T.seed004_curve()
+    sc4 = T.r300_curve()
     mid = sc4.track.start + sc4.track.transition + 0.5 * sc4.track.length
     st = sc4.track(mid)
     np.testing.assert_allclose(float(st.curvature), 1 / 300.0, rtol=1e-13)
     np.testing.assert_allclose(float(T.track_plane_acceleration(st.curvature, st.roll, sc4.speed.v)), 0.4427881,
                                rtol=1e-6)
-    os_ = T.seed003_scenarios()
+    os_ = T.operating_scenarios()
     assert list(os_) == ["OS1", "OS2", "OS3", "OS4", "OS5"]
-    for name, (radius, v_kmh, cant_mm) in T.SEED003_TABLE.items():
+    for name, (radius, v_kmh, cant_mm) in T.OPERATING_SCENARIOS.items():
         tr, v = os_[name].track, os_[name].speed.v
         np.testing.assert_allclose(float(v), v_kmh / 3.6, rtol=1e-14)
         if radius is None:
@@ -178,8 +178,8 @@ def test_seed_presets():
         np.testing.assert_allclose(float(tr.start), 300.0)
         np.testing.assert_allclose(float(tr.transition), 200.0)
         aq = float(T.quasi_static_acceleration(radius, cant_mm / 1e3, v))
-        assert 0.98 <= aq <= 1.03, (name, aq)          # seed: a_y,lim = 0.98 m/s^2 (speeds rounded)
-    p = T.seed001_decreasing_speed()
+        assert 0.98 <= aq <= 1.03, (name, aq)          # paper: a_y,lim = 0.98 m/s^2 (speeds rounded)
+    p = T.decreasing_speed_profile()
     np.testing.assert_allclose(float(p.speed(1.0)), 700 / 3.6 - 5.56, rtol=1e-14)
-    irr = T.seed001_decreasing_speed_irregularity(0)
+    irr = T.decreasing_speed_irregularity(0)
     np.testing.assert_allclose(float(irr.s[-1] - irr.s[0]), 2 * 700 / 3.6, atol=0.5)

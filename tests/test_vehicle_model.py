@@ -66,7 +66,7 @@ def test_state_counts_and_layout():
     lat = VehicleModel(hsc, tab, config="lateral")
     # full: 4 x (y, psi) + 2 frames x 5 + carbody 5 = 23 coordinates; 4 yaw + 2 lateral dampers
     assert full.n_states == 2 * 23 + 6
-    # seed 002's 17-DOF lateral set (+ damper states)
+    # [Zhang2025]'s 17-DOF lateral set (+ damper states)
     assert lat.layout.n_coordinates == 17 and lat.n_states == 2 * 17 + 6
     assert full.state_names[0] == "wheelset0.y" and "carbody.theta_dot" in full.state_names
     assert full.layout.index("yaw_damper1R.force_kN") == 2 * 23 + 3
@@ -295,7 +295,7 @@ def test_toml_round_trip(tmp_path):
         assert jax.tree.structure(p) == jax.tree.structure(back)
 
 
-def test_seed000_design_formulas():
+def test_emu_wear_design_formulas():
     ks, kj, ko = 20e6, 60e6, 40e6
     k = series_stiffness(ks, kj, ko)
     # eq. 7 by hand: two joints and two seats in series with the oil column
@@ -307,7 +307,7 @@ def test_seed000_design_formulas():
 
 def test_yaw_damper_layouts_geometry_gives_lateral_coupling():
     """An inclined yaw damper couples frame-carbody lateral motion into damper elongation
-    (seed 004 §6.1): d(elongation)/dy = sin(angle) per damper, zero at angle 0."""
+    ([Li-yaw] §6.1): d(elongation)/dy = sin(angle) per damper, zero at angle 0."""
     tab = ContactTable.from_conicity(0.2, r0=0.625)
     for layout in ("OI", "OO", "SS", "ASS"):
         for deg in (0.0, 6.0):

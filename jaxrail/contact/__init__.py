@@ -20,11 +20,11 @@ from jaxrail.contact.profile import Profile
 from jaxrail.contact.profile_io import load_profile, mbench_s1002, mbench_uic60, save_profile_csv
 from jaxrail.contact.standard_profiles import e1_60, s1002, uic60
 from jaxrail.contact.table import ContactPoint, ContactTable
-from jaxrail.contact.wear import hollow_metrics, hollow_wear, perturb, seed002_wear_series
+from jaxrail.contact.wear import hollow_metrics, hollow_wear, hollow_wear_series, perturb
 
 __all__ = [
     "Profile", "s1002", "uic60", "e1_60", "load_profile", "save_profile_csv", "mbench_s1002", "mbench_uic60",
-    "hollow_wear", "perturb", "hollow_metrics", "seed002_wear_series",
+    "hollow_wear", "perturb", "hollow_metrics", "hollow_wear_series",
     "geometry", "ContactTable", "ContactPoint",
     "equivalent_conicity", "conicity_function", "nominal_conicity", "conicity_details", "ConicityDetails",
     "characterise", "ConicityCharacteristics", "conicity_class", "CONICITY_CLASSES", "conicity_slope",

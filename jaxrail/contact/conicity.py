@@ -117,7 +117,7 @@ __all__ = [
 
 METHODS = ("en15302", "harmonic", "regression")
 INTERPOLATIONS = ("cubic", "pchip")
-#: Seed 001 Table 2 classes, in the order of `ConicityCharacteristics.class_code`.
+#: [Loco-hunting] Table 2 classes, in the order of `ConicityCharacteristics.class_code`.
 CONICITY_CLASSES = ("HH", "HL", "MH", "ML", "LH", "LL")
 
 _A_MIN = 1e-9  # m; smaller amplitudes are evaluated at this one
@@ -540,10 +540,10 @@ def negative_slope(
     tol: float = 0.0,
     **kw,
 ) -> Array:
-    """Mask of amplitudes where λ(A) decreases, dλ/dA < -tol [1/m] (seed 002, Fig. 7).
+    """Mask of amplitudes where λ(A) decreases, dλ/dA < -tol [1/m] ([Zhang2025], Fig. 7).
 
     A negative slope of the conicity function (typical of hollow-worn treads)
-    goes with supercritical Hopf bifurcations in seed 002.  Default amplitudes:
+    goes with supercritical Hopf bifurcations in [Zhang2025].  Default amplitudes:
     1 … 6 mm in steps of 0.25 mm.
     """
     if amplitudes is None:
@@ -555,7 +555,7 @@ def negative_slope(
 
 
 def conicity_class(c3: ArrayLike, cs3: ArrayLike, cg3: ArrayLike) -> Array:
-    """Seed 001 Table 2 class code (index into `CONICITY_CLASSES`).
+    """[Loco-hunting] Table 2 class code (index into `CONICITY_CLASSES`).
 
     First letter from Cs3: H if Cs3 > 1.05·C3, M if 0.95·C3 ≤ Cs3 ≤ 1.05·C3,
     L if Cs3 < 0.95·C3.  Second letter from Cg3: H if Cg3 ≥ C3, else L.
@@ -572,19 +572,19 @@ class ConicityCharacteristics(eqx.Module):
 
     Attributes:
         c3: nominal conicity λ(3 mm).
-        cs3: mean of λ(A) for A = 0.5, 0.6, …, 3.0 mm (seed 001 "below 3 mm").
-        cg3: mean of λ(A) for A = 3.0, 3.1, …, 7.0 mm (seed 001 "3 to 7 mm").
-        class_code: seed 001 Table 2 class, index into `CONICITY_CLASSES`
+        cs3: mean of λ(A) for A = 0.5, 0.6, …, 3.0 mm ([Loco-hunting] "below 3 mm").
+        cg3: mean of λ(A) for A = 3.0, 3.1, …, 7.0 mm ([Loco-hunting] "3 to 7 mm").
+        class_code: [Loco-hunting] Table 2 class, index into `CONICITY_CLASSES`
             (`class_name` gives the string).
         lambdas_1to6: λ at A = 1, 2, …, 6 mm (shape (..., 6)).
         polach_per_mm: Polach's UIC 518 nonlinear parameter
             (λ(4 mm) - λ(2 mm))/2, the change of conicity per 1 mm of amplitude
             around 3 mm (unit: 1/mm; ×1000 for 1/m).
-        k_std: seed 002 eq. (2), population standard deviation of λ(1..6 mm).
-        delta_lambda_n: seed 002 nonlinear factor ΔλN = sign(λ4 - λ2)·K.
-        lambda_g: seed 002 revised conicity λG = λ3 - ΔλN.
+        k_std: [Zhang2025] eq. (2), population standard deviation of λ(1..6 mm).
+        delta_lambda_n: [Zhang2025] nonlinear factor ΔλN = sign(λ4 - λ2)·K.
+        lambda_g: [Zhang2025] revised conicity λG = λ3 - ΔλN.
         min_slope: min of dλ/dA over A = 1 … 6 mm (0.25 mm steps) [1/m].
-        has_negative_slope: ``min_slope < 0`` (seed 002, Fig. 7).
+        has_negative_slope: ``min_slope < 0`` ([Zhang2025], Fig. 7).
         valid: every amplitude used gave a valid oscillation (`conicity_details`).
     """
 
@@ -623,7 +623,7 @@ def characterise(
     n_quad: int = 96,
     end_slope: ArrayLike | None = None,
 ) -> ConicityCharacteristics:
-    """C3, Cs3, Cg3, seed 001 class, Polach parameter, K, ΔλN, λG and slope flag.
+    """C3, Cs3, Cg3, [Loco-hunting] class, Polach parameter, K, ΔλN, λG and slope flag.
 
     Definitions in `ConicityCharacteristics`.  Differentiable (except the
     class code and the flags) and vmappable over Δr batches.

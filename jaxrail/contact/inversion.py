@@ -1,6 +1,6 @@
 """Worn-tread inversion: find a tread whose conicity function matches a target.
 
-Seed 001 §3.3 fits six equally spaced tread control points of a worn start
+[Loco-hunting] §3.3 fits six equally spaced tread control points of a worn start
 profile with a particle-swarm optimiser so that the equivalent-conicity
 function matches a target at a few amplitudes (0.5, 1, 3, 4, 6 mm), with the
 error measure of its eq. (1),
@@ -53,8 +53,8 @@ from jaxrail.contact.geometry import geometry
 from jaxrail.contact.profile import Profile
 from jaxrail.contact.wear import hollow_wear, perturbation
 
-#: Amplitudes of seed 001's target conicity functions [m].
-SEED001_AMPLITUDES = (0.5e-3, 1.0e-3, 3.0e-3, 4.0e-3, 6.0e-3)
+#: Amplitudes of [Loco-hunting]'s target conicity functions [m].
+CONICITY_CLASS_AMPLITUDES = (0.5e-3, 1.0e-3, 3.0e-3, 4.0e-3, 6.0e-3)
 
 #: Default geometry settings of the inversion (small table: speed).
 DEFAULT_GEOMETRY = {"n": 121, "y_max": 0.008}
@@ -67,7 +67,7 @@ class InversionResult(NamedTuple):
         profile: the optimised wheel `Profile` (batched ``z`` for several targets).
         control_points: the tread offsets [m] at the equally spaced zone knots.
         conicity: λ at the target amplitudes for the optimised profile.
-        rms: seed 001 eq. (1) error of the optimised profile.
+        rms: [Loco-hunting] eq. (1) error of the optimised profile.
         history: RMS error after each LM iteration (index 0: the start),
             shape (iterations + 1,) (or (batch, iterations + 1)).
         converged: ``rms < tolerance``.
@@ -99,8 +99,8 @@ class InversionResult(NamedTuple):
     zone: tuple
 
 
-def seed001_targets(c3: float = 0.4, small: float = 0.25, large: float = 0.12) -> dict[str, np.ndarray]:
-    """Target conicity functions of the six seed 001 classes (Table 2) at `SEED001_AMPLITUDES`.
+def conicity_class_targets(c3: float = 0.4, small: float = 0.25, large: float = 0.12) -> dict[str, np.ndarray]:
+    """Target conicity functions of the six [Loco-hunting] classes (Table 2) at `CONICITY_CLASS_AMPLITUDES`.
 
     Each has λ(3 mm) = ``c3``; below 3 mm the conicity is raised (H), kept (M)
     or lowered (L) by the fraction ``small`` (full at 0.5 mm, linear to 0 at
@@ -110,7 +110,7 @@ def seed001_targets(c3: float = 0.4, small: float = 0.25, large: float = 0.12) -
     thresholds 0.95/1.05·C3 and C3, so `characterise` of a matching profile
     gives the intended class (tested in tests/test_inversion.py).
     """
-    amps_mm = np.asarray(SEED001_AMPLITUDES) * 1e3
+    amps_mm = np.asarray(CONICITY_CLASS_AMPLITUDES) * 1e3
     below = np.clip((3.0 - amps_mm) / 2.5, 0.0, 1.0)
     above = np.clip((amps_mm - 3.0) / 3.0, 0.0, 1.0)
     s_factor = {"H": 1.0, "M": 0.0, "L": -1.0}
@@ -247,7 +247,7 @@ def construct_tread(
     start: Profile | None = None,
     rail: Profile | None = None,
     *,
-    amplitudes: ArrayLike = SEED001_AMPLITUDES,
+    amplitudes: ArrayLike = CONICITY_CLASS_AMPLITUDES,
     iterations: int = 3,
     geometry_kwargs: dict | None = None,
     conicity_kwargs: dict | None = None,
@@ -269,7 +269,7 @@ def construct_tread(
     4. ``iterations - 1`` fixed-point corrections ``Δr_design += Δr_target -
        Δr_actual`` (|y| <= largest amplitude + 0.5 mm), each with the roll and
        field-side radii of the latest table; the iterate with the lowest
-       seed 001 RMS is returned.
+       [Loco-hunting] RMS is returned.
 
     Args:
         target: λ at ``amplitudes``, shape (m,).
@@ -363,7 +363,7 @@ def invert_tread(
     start: Profile | Sequence[Profile] | None = None,
     rail: Profile | None = None,
     *,
-    amplitudes: ArrayLike = SEED001_AMPLITUDES,
+    amplitudes: ArrayLike = CONICITY_CLASS_AMPLITUDES,
     construct: bool = True,
     construct_iterations: int = 3,
     zone: tuple[float, float] | None = None,
@@ -390,7 +390,7 @@ def invert_tread(
             ``construct=True``, `default_starts()` (S1002 and hollow-worn
             S1002) with ``construct=False``.
         rail: rail profile (default `uic60()`).
-        amplitudes: amplitudes [m] of the target values (seed 001 default).
+        amplitudes: amplitudes [m] of the target values ([Loco-hunting] default).
         construct: build each target's start by `construct_tread` from the
             start wheel (default; the flange side of the tread is rebuilt from
             the target's Δr), then polish by LM.  ``False``: the older path,
@@ -400,9 +400,9 @@ def invert_tread(
             default (-0.040, 0.0) with ``construct`` (the rebuilt flange side),
             else (-0.020, 0.030).
         n_control: number of equally spaced control points in the zone
-            (default 8 with ``construct``, else 6 as seed 001).
+            (default 8 with ``construct``, else 6 as [Loco-hunting]).
         max_iter: Levenberg–Marquardt iterations at most.
-        tolerance: RMS error below which ``converged`` is set (0.005 as seed 001's task).
+        tolerance: RMS error below which ``converged`` is set (0.005 as [Loco-hunting]'s task).
         stop_at: stop once every target's RMS is below this (default ``tolerance / 2``).
         jacobian: ``"fd"`` (forward differences, default; see module doc) or
             ``"forward"`` (`jax.jacfwd` through the implicit contact derivative).

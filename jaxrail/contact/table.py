@@ -179,7 +179,7 @@ class ContactTable(eqx.Module):
                       name: str | None = None) -> "ContactTable":
         """Linear contact of a coned wheelset with constant equivalent conicity ``lam``.
 
-        Used by the linear studies of seeds 000/004 (conicity 0.04 ... 0.41).
+        Used by the linear studies of [EMU-wear] and [Li-yaw] (conicity 0.04 ... 0.41).
         With lateral shift y (left positive) and half contact distance ``e0``:
 
             r_left  = r0 + lam*y,   r_right = r0 - lam*y,   delta_r = 2*lam*y,

@@ -1,4 +1,4 @@
-"""Differentiable wheel-tread modifiers: `hollow_wear`, `perturb`, and the seed 002 wear series.
+"""Differentiable wheel-tread modifiers: `hollow_wear`, `perturb`, and the [Zhang2025] wear series.
 
 Both modifiers keep the profile's ``y`` points and change only ``z`` (wheel
 convention ``z = r_nominal - r``: removing material raises ``z``).  They are
@@ -20,18 +20,18 @@ C∞ wherever the original is.  Removing a bump from the conical S1002 tread
 makes it hollow: the unworn tread just outboard of the wear zone becomes a
 "false flange".  ``depth = 0`` returns the profile bit for bit.
 
-Seed 002 (Zhang et al., Appl. Sci. 15 (2025) 4060, §2.1, Table 1) characterises
+[Zhang2025] (Zhang et al., Appl. Sci. 15 (2025) 4060, §2.1, Table 1) characterises
 worn treads by three numbers: the wear width, the **wear depth H** — the
 radius loss at the tape circle (70 mm from the flange back, ``y = 0``) — and
 the **hollow depth h** — the height of the false flange's crest A (largest
 radius outboard of the hollow) over the hollow's bottom B (smallest radius).
 Because the bump need not be centred on the tape circle, H ≤ ``depth`` in
 general; `hollow_metrics` measures (H, h, max removed depth) of a worn
-profile, and `seed002_wear_series` gives (depth, width, centre) for rows
+profile, and `hollow_wear_series` gives (depth, width, centre) for rows
 W1–W5, fitted once on S1002 so that H and h match Table 1 (within 2 µm,
 tested).  Table 1's wear width is read as the zone where more than 10 % of the
 largest depth is removed, so the bump support is 1.198 × that width
-(`SEED002_WIDTH_FACTOR`); the fitted centres lie 2.5–6.7 mm outboard of the
+(`HOLLOW_WEAR_WIDTH_FACTOR`); the fitted centres lie 2.5–6.7 mm outboard of the
 tape circle.  With the support equal to the table width no centre reproduces
 h on S1002 for W3–W5 (the hollows come out 30–45 % too deep).
 
@@ -90,7 +90,7 @@ def hollow_wear(wheel: Profile, depth: ArrayLike, width: ArrayLike, centre: Arra
             finite differences around 0).
         width: full lateral extent of the worn zone [m] (support of the bump).
         centre: lateral position of the deepest point [m]; default 0.0, the
-            tape circle, where hollow wear concentrates (seed 002 §2.1).
+            tape circle, where hollow wear concentrates ([Zhang2025] §2.1).
         name: label of the result (default: the wheel's name + " hollow").
 
     Returns:
@@ -172,9 +172,9 @@ def perturb(profile: Profile, control_points: ArrayLike, zone: tuple[float, floa
     return profile.replace(z=profile.z + dz, name=name or f"{profile.name} perturbed")
 
 
-# ----------------------------------------------------------------- seed 002
-#: Seed 002 Table 1: (label, wear width [m], wear depth H [m], hollow depth h [m]).
-SEED002_TABLE1 = (
+# ----------------------------------------------------------------- [Zhang2025]
+#: [Zhang2025] Table 1: (label, wear width [m], wear depth H [m], hollow depth h [m]).
+HOLLOW_WEAR_TABLE1 = (
     ("W1", 0.000, 0.00e-3, 0.00e-3),
     ("W2", 0.032, 0.32e-3, 0.17e-3),
     ("W3", 0.040, 0.61e-3, 0.31e-3),
@@ -183,8 +183,8 @@ SEED002_TABLE1 = (
 )
 
 #: (depth, width, centre) [m] for W1–W5 on the default `s1002()`, computed with
-#: ``fit_seed002_row(s1002(), *row[1:])`` (re-checked in tests/test_profiles.py).
-_SEED002_FIT = (
+#: ``fit_hollow_wear_row(s1002(), *row[1:])`` (re-checked in tests/test_profiles.py).
+_HOLLOW_WEAR_FIT = (
     (0.0, 0.0, 0.0),
     (0.000325503168, 0.038323850922, 0.002481105379),
     (0.000664958845, 0.047904813652, 0.006749962322),
@@ -194,7 +194,7 @@ _SEED002_FIT = (
 
 
 def hollow_metrics(worn: Profile, reference: Profile, tread: tuple[float, float] = (-0.030, 0.060)) -> dict:
-    """Seed 002's wear measures of a worn wheel against its unworn reference (NumPy, not traced).
+    """[Zhang2025]'s wear measures of a worn wheel against its unworn reference (NumPy, not traced).
 
     Returns a dict (metres):
         ``wear_depth`` H: radius loss at the tape circle y = 0, ``z_worn(0) - z_ref(0)``;
@@ -217,12 +217,12 @@ def hollow_metrics(worn: Profile, reference: Profile, tread: tuple[float, float]
             "y_hollow": float(y[iB]), "y_crest": float(y[iA])}
 
 
-def fit_seed002_row(wheel: Profile, wear_width: float, wear_depth: float, hollow_depth: float,
-                    width_factor: float | None = None, tol: float = 1e-9) -> tuple[float, float, float]:
-    """(depth, width, centre) [m] of `hollow_wear` reproducing one seed 002 Table 1 row on ``wheel``.
+def fit_hollow_wear_row(wheel: Profile, wear_width: float, wear_depth: float, hollow_depth: float,
+                        width_factor: float | None = None, tol: float = 1e-9) -> tuple[float, float, float]:
+    """(depth, width, centre) [m] of `hollow_wear` reproducing one [Zhang2025] Table 1 row on ``wheel``.
 
     The bump support is ``width = width_factor * wear_width`` (default
-    `SEED002_WIDTH_FACTOR`: Table 1's wear width read as the zone where more
+    `HOLLOW_WEAR_WIDTH_FACTOR`: Table 1's wear width read as the zone where more
     than 10 % of the largest depth is removed).  For each centre c >= 0 the
     depth follows from H exactly, ``depth = H / b(-c / (width/2))``; the
     centre is then found by bisection on the hollow depth h over
@@ -233,7 +233,7 @@ def fit_seed002_row(wheel: Profile, wear_width: float, wear_depth: float, hollow
     """
     if wear_width <= 0 or wear_depth <= 0:
         return 0.0, 0.0, DEFAULT_CENTRE
-    width = (SEED002_WIDTH_FACTOR if width_factor is None else width_factor) * wear_width
+    width = (HOLLOW_WEAR_WIDTH_FACTOR if width_factor is None else width_factor) * wear_width
     half = 0.5 * width
 
     def params(c):
@@ -247,7 +247,7 @@ def fit_seed002_row(wheel: Profile, wear_width: float, wear_depth: float, hollow
     gs = [g(c) for c in cs]
     k = next((i for i in range(len(cs) - 1) if gs[i] * gs[i + 1] <= 0), None)
     if k is None:
-        raise ValueError(f"fit_seed002_row: no centre in [0, {0.4 * half:.4f}] m gives hollow depth "
+        raise ValueError(f"fit_hollow_wear_row: no centre in [0, {0.4 * half:.4f}] m gives hollow depth "
                          f"{hollow_depth:.3e} m (range {min(gs) + hollow_depth:.3e} … {max(gs) + hollow_depth:.3e})")
     a, b, ga = cs[k], cs[k + 1], gs[k]
     while b - a > tol:
@@ -263,23 +263,23 @@ def fit_seed002_row(wheel: Profile, wear_width: float, wear_depth: float, hollow
 
 #: Support width of the bump per unit of Table 1 wear width: the C∞ bump exceeds
 #: 10 % of its peak on |u| < sqrt(1 - 1/(1 + ln 10)) = 0.8349, so support = width / 0.8349.
-SEED002_WIDTH_FACTOR = float(1.0 / np.sqrt(1.0 - 1.0 / (1.0 + np.log(10.0))))
+HOLLOW_WEAR_WIDTH_FACTOR = float(1.0 / np.sqrt(1.0 - 1.0 / (1.0 + np.log(10.0))))
 
 
-def seed002_wear_series(wheel: Profile | None = None, profiles: bool = False):
-    """Seed 002 Table 1 (W1–W5) as `hollow_wear` parameters on S1002, or as worn profiles.
+def hollow_wear_series(wheel: Profile | None = None, profiles: bool = False):
+    """[Zhang2025] Table 1 (W1–W5) as `hollow_wear` parameters on S1002, or as worn profiles.
 
     Returns a list of five dicts ``{"label", "wear_width", "wear_depth",
     "hollow_depth", "depth", "width", "centre"}`` (metres; the first four from
     Table 1, the last three the `hollow_wear` arguments fitted on S1002 by
-    `fit_seed002_row`), or, with ``profiles=True``, the five worn `Profile`s
-    of ``wheel`` (default `s1002()`).  Seed 002 uses an LMC tread, which is not
+    `fit_hollow_wear_row`), or, with ``profiles=True``, the five worn `Profile`s
+    of ``wheel`` (default `s1002()`).  [Zhang2025] uses an LMC tread, which is not
     available; on S1002 the fitted bumps reproduce H and h within 2 µm.
     Fitted for the default `s1002()` point set; for another wheel call
-    `fit_seed002_row` to refit.
+    `fit_hollow_wear_row` to refit.
     """
     rows = []
-    for (label, W, H, h), (d, width, c) in zip(SEED002_TABLE1, _SEED002_FIT):
+    for (label, W, H, h), (d, width, c) in zip(HOLLOW_WEAR_TABLE1, _HOLLOW_WEAR_FIT):
         rows.append({"label": label, "wear_width": W, "wear_depth": H, "hollow_depth": h,
                      "depth": d, "width": width, "centre": c})
     if not profiles:

@@ -1,6 +1,6 @@
 """RBF-HDMR: a second-order high-dimensional model representation with Gaussian radial-basis
 component functions, fitted to a sample, and the variance-based sensitivity indices of
-that surrogate (seed 004 §5.1, eqs. 8–13; Shan & Wang 2010, J. Mech. Des. 132(5)).
+that surrogate ([Li-yaw] §5.1, eqs. 8–13; Shan & Wang 2010, J. Mech. Des. 132(5)).
 
     u = space.sample(key, 400)                            # Latin hypercube, unit cube
     y = study(u)                                          # e.g. ride index per design
@@ -14,7 +14,7 @@ parameter that is log-uniform in θ)::
     f̂(u) = f₀ + Σᵢ Σₖ aᵢₖ φₖ(uᵢ) + Σ_{i<j} Σₖₗ bᵢⱼₖₗ ψₖ(uᵢ) ψₗ(uⱼ),
     φₖ(t) = exp(−(t − cₖ)² / (2σ²)),   cₖ = k/(K − 1),   σ = width/(K − 1)
 
-(ψ the same on K₂ centres; ψₖ(uᵢ)ψₗ(uⱼ) is the Gaussian RBF of ‖(uᵢ, uⱼ) − (cₖ, cₗ)‖, seed 004
+(ψ the same on K₂ centres; ψₖ(uᵢ)ψₗ(uⱼ) is the Gaussian RBF of ‖(uᵢ, uⱼ) − (cₖ, cₗ)‖, [Li-yaw]
 eq. 8 with the centres on a grid).  The weights are a ridge regression (the bias not
 penalised; the ridge λ chosen by generalised cross-validation on a logarithmic grid), so
 the fit is one SVD of the n × p design matrix; non-finite outputs (failed designs) get zero
@@ -26,7 +26,7 @@ Indices: the ANOVA decomposition of f̂ under the uniform input measure, compute
 gᵢ(uᵢ) = E[f̂ | uᵢ] − E f̂ and pair effects gᵢⱼ = E[f̂ | uᵢ, uⱼ] − gᵢ − gⱼ − E f̂; a second-order
 model has no higher terms, so D = Σ Dᵢ + Σ Dᵢⱼ and
 
-    Sᵢ = Dᵢ / D,   Sᵢⱼ = Dᵢⱼ / D,   TSᵢ = Sᵢ + Σⱼ Sᵢⱼ        (seed 004 eqs. 11–13).
+    Sᵢ = Dᵢ / D,   Sᵢⱼ = Dᵢⱼ / D,   TSᵢ = Sᵢ + Σⱼ Sᵢⱼ        ([Li-yaw] eqs. 11–13).
 
 Everything is JAX: `rbf_hdmr` jits, and vmaps over sample weights (bootstrap confidence
 intervals in one call, see docs/design.md).
@@ -214,7 +214,7 @@ def rbf_hdmr(u: Float[Array, "n d"], y: Float[Array, " n"], *, order: int = 2, c
 
     Args:
         u: sample inputs in the unit cube (n, d) — e.g. `DesignSpace.sample` (Latin
-            hypercube, as in seed 004).
+            hypercube, as in [Li-yaw]).
         y: outputs (n,); non-finite values (failed designs) are left out.
         order: 1 (additive model, Sᵢⱼ = 0) or 2.
         centres: K, Gaussian centres per variable for the first-order components.

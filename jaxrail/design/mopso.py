@@ -6,8 +6,8 @@ the swarm evaluated as one batch.
                 population=100, iterations=100)
     res.pareto_x, res.pareto_objectives            # the archive (NumPy)
 
-Seeds 000 (suspension parameters of a high-speed car against ride comfort at low conicity,
-stability at high conicity and a hollow-wear index) and 001 (tread-profile points against a
+[EMU-wear] (suspension parameters of a high-speed car against ride comfort at low conicity,
+stability at high conicity and a hollow-wear index) and [Loco-hunting] (tread-profile points against a
 target equivalent-conicity function) use this adaptive-grid MOPSO ("AGA-MOPSO").  As in
 `nsga2`, ``objective`` receives the whole swarm u (N, d) per iteration, every objective is
 **minimised**, and a particle whose objectives are not all finite, or whose status failed

@@ -5,7 +5,7 @@
                 population=200, generations=12)
     res.pareto_x, res.pareto_objectives            # the first front (NumPy)
 
-Seed 004 runs NSGA-II with population 5000 × 12 generations, crossover probability 0.8
+[Li-yaw] runs NSGA-II with population 5000 × 12 generations, crossover probability 0.8
 and mutation probability 0.2, every member a SIMPACK linearisation; here ``objective``
 receives the whole population u (N, d) at once, so it can be a `jax.vmap` ped / jitted
 function or a sharded batch helper (`jaxrail.stability.critical_speed_batch`,
@@ -308,8 +308,8 @@ def nsga2(objective: Callable[[Array], Array], dimension: int, *, key, populatio
         key: a `jax.random` key (the run is reproducible from it).
         population: N (even numbers pair every parent; Deb uses multiples of 4).
         generations: offspring generations after the initial population.
-        crossover: probability that a pair crosses (seed 004: 0.8).
-        mutation: per-variable mutation probability (default 1/d; seed 004 quotes 0.2).
+        crossover: probability that a pair crosses ([Li-yaw]: 0.8).
+        mutation: per-variable mutation probability (default 1/d; [Li-yaw] quotes 0.2).
         eta_crossover, eta_mutation: SBX and mutation distribution indices (Deb: 15–20).
         initial: (N, d) starting population (default: a Latin hypercube).
         callback: called as ``callback(generation, result)`` after each generation.

@@ -1,6 +1,6 @@
 """Sensitivity of study outputs to design parameters: global (sample-based Pearson
 correlation; variance-based indices by the multiplicative dimensional reduction method,
-M-DRM, as in seed 003) and local (exact, normalised gradients).
+M-DRM, as in [Bogie-GSA]) and local (exact, normalised gradients).
 
     u = space.sample(key, 512)                       # Latin hypercube on the unit cube
     y = jax.vmap(lambda ui: study(space.apply(model, ui)))(u)
@@ -152,7 +152,7 @@ def _quadrature(distribution, n, sigma):
 def mdrm(fn: Callable[[Array], Array], space: DesignSpace, *, n_points: int = 9, cut=None,
          distribution: str = "uniform", sigma: float = 1.0 / 6.0) -> MDRMResult:
     """Global sensitivity indices by the multiplicative dimensional reduction method
-    (Zhang & Pandey 2014, Struct. Safety 51; seed 003 eqs. 22–26).
+    (Zhang & Pandey 2014, Struct. Safety 51; [Bogie-GSA] eqs. 22–26).
 
     The output is approximated as f(x) ≈ f(c)^(1−d) Πᵢ f(xᵢ, c₋ᵢ) (one-dimensional cuts through
     the cut centre c), which gives the variance-based indices in closed form from the mean
@@ -170,10 +170,10 @@ def mdrm(fn: Callable[[Array], Array], space: DesignSpace, *, n_points: int = 9,
             or an index, not a signed difference around zero).
         space: the `DesignSpace` (the inputs are independent, distributed in the unit-cube
             coordinate: for a ``log=True`` parameter, log-uniform / log-normal in θ).
-        n_points: N, the Gauss points per dimension (seed 003: 9–12).
+        n_points: N, the Gauss points per dimension ([Bogie-GSA]: 9–12).
         cut: the cut centre c in the unit cube (default: the distribution's mean, 1/2).
         distribution: ``"uniform"`` (u ~ U(0, 1), Gauss–Legendre) or ``"normal"``
-            (u ~ N(1/2, ``sigma``²), Gauss–Hermite; seed 003 uses lognormal parameters, i.e.
+            (u ~ N(1/2, ``sigma``²), Gauss–Hermite; [Bogie-GSA] uses lognormal parameters, i.e.
             ``log=True`` and ``"normal"``).  Normal nodes may leave [0, 1]: `DesignSpace.values`
             extrapolates the linear or log map.
 

@@ -4,7 +4,7 @@ spectral B(f) form) and EN 12299 continuous and mean comfort.
 Sperling index (REFERENCES.md §6.1)
 -----------------------------------
 ``method="gbt5599"`` (default) -- the frequency-domain form of GB/T 5599 and
-seeds 000/004: the record (or each window) is transformed by a real FFT, each
+[EMU-wear] and [Li-yaw]: the record (or each window) is transformed by a real FFT, each
 spectral line k in ``f_range`` contributes its amplitude A_k = 2|X_k|/n
 [m/s^2], and
 
@@ -39,7 +39,7 @@ EN 12299 (REFERENCES.md §6.2; comfort formulas unverified, defaults)
   a_P95 the 95th percentile of the 5 s rms values (EN 12299 intends 60 of
   them in a 5-minute record; a shorter record gives fewer windows).
   ``ax=None`` (no longitudinal signal) contributes 0.
-* `comfort_norm`: seed 003 eq. 9, Gamma_C = sqrt(N_F^2 + N_M^2 + N_R^2).
+* `comfort_norm`: [Bogie-GSA] eq. 9, Gamma_C = sqrt(N_F^2 + N_M^2 + N_R^2).
 """
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ def sperling(acc: ArrayLike, dt: float, direction: str, *, window: float | None 
         dt: sample interval [s] (static).
         direction: ``"lateral"`` or ``"vertical"`` (``"ride_quality"`` too for
             ``method="spectral"``).
-        window: evaluate over windows of this length [s] (e.g. 5 s as in seed 001)
+        window: evaluate over windows of this length [s] (e.g. 5 s as in [Loco-hunting])
             and return one value per window; ``None`` = the whole record, scalar.
         step: window start spacing [s]; default ``window`` (non-overlapping).
         method: ``"gbt5599"`` (frequency-domain A^3 F(f)/f sum, default) or
@@ -225,6 +225,6 @@ def nmv(ax: ArrayLike | None, ay: ArrayLike, az: ArrayLike, dt: float, *, window
 
 
 def comfort_norm(n_front: ArrayLike, n_middle: ArrayLike, n_rear: ArrayLike) -> Array:
-    """Seed 003 eq. 9: Gamma_C = sqrt(N_F^2 + N_M^2 + N_R^2)."""
+    """[Bogie-GSA] eq. 9: Gamma_C = sqrt(N_F^2 + N_M^2 + N_R^2)."""
     return jnp.sqrt(jnp.asarray(n_front) ** 2 + jnp.asarray(n_middle) ** 2 + jnp.asarray(n_rear) ** 2)
 

@@ -1,7 +1,7 @@
-"""Energy indices: seed 001's driving energy loss ratio (DELR) and the power
+"""Energy indices: [Loco-hunting]'s driving energy loss ratio (DELR) and the power
 dissipated in dampers and wheel/rail contacts.
 
-DELR (seed 001 eqs. 4-6)
+DELR ([Loco-hunting] eqs. 4-6)
 ------------------------
 A "speed-state" run lets the vehicle coast (no traction) from the initial
 speed v_0 through a rough section and on over smooth track; the kinetic
@@ -10,8 +10,8 @@ energy lost per unit mass and time is
     P = ΔE / (m t) = (v_t² − v_0²) / (2 t)   [W/kg],
 
 evaluated with the predetermined initial speed v_0 and the final speed v_t
-(seed 001 §4.3).  As written in the seed, P is negative when the vehicle
-loses speed; its magnitude grows as hunting stability falls (seed 001
+([Loco-hunting] §4.3).  As written in the paper, P is negative when the vehicle
+loses speed; its magnitude grows as hunting stability falls ([Loco-hunting]
 Fig. 14).  `delr` takes the speed series; `delr_from_speeds` the three numbers.
 
 Dissipated power
@@ -34,7 +34,7 @@ __all__ = ["delr", "delr_from_speeds", "damper_power", "contact_power", "mean_po
 
 
 def delr_from_speeds(v0: ArrayLike, vt: ArrayLike, t: ArrayLike) -> Array:
-    """P = (v_t² − v_0²) / (2 t) [W/kg] (seed 001 eq. 6); speeds [m/s], t [s]."""
+    """P = (v_t² − v_0²) / (2 t) [W/kg] ([Loco-hunting] eq. 6); speeds [m/s], t [s]."""
     v0, vt = jnp.asarray(v0), jnp.asarray(vt)
     return (vt * vt - v0 * v0) / (2.0 * jnp.asarray(t))
 

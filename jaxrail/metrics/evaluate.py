@@ -155,7 +155,7 @@ def default_spec(*, speed: float, static_wheel_load: float, bogie_mass: float, f
         static_wheel_load: Q0 [N] (EN 14363 and track-shift limits); the axle
             load 2 Q0 sets the wheelset lateral-force limit.
         bogie_mass: m_b [kg] (EN 14363 frame-acceleration limit).
-        f0: dominant frequency of unstable running [Hz] (seed 001 uses 3.5 Hz).
+        f0: dominant frequency of unstable running [Hz] ([Loco-hunting] uses 3.5 Hz).
         n_wheelsets, n_frames, axles_per_frame, index_base: topology and numbering.
         sperling_window: Sperling window [s] (None = whole record, else the
             per-window maximum is reported).

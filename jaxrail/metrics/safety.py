@@ -1,6 +1,6 @@
 """Running safety and stability criteria: EN 14363 running stability, track
 shift force, derailment coefficient, wheel unloading and wheelset lateral
-force; GB/T 5599 six-peak stability with seed 001's AP(t); seed 000's A_high.
+force; GB/T 5599 six-peak stability with [Loco-hunting]'s AP(t); [EMU-wear]'s A_high.
 
 Each criterion returns a small ``equinox.Module`` with ``value``, ``limit``
 and ``passed`` (plus the processed series the value was taken from), all
@@ -16,12 +16,12 @@ moving mean every 0.5 m, judged by the 0.15 % / 99.85 % percentiles.
 **Unverified, defaults and parameters here:** every numeric limit --
 ΣY_rms,lim = ½(10 + 2Q0/3) kN, ÿ+_rms,lim = ½(12 − m_b/5) m/s² (100 m
 window, ≤ 10 m step), (ΣY)2m,lim = α(10 + 2Q0/3) kN, Y/Q ≤ 0.8, ΔQ/Q ≤ 0.8
-(0.65 quasi-static), H ≤ 10 + P0/3 kN (seed 004 uses 15 + P0/3), and the
+(0.65 quasi-static), H ≤ 10 + P0/3 kN ([Li-yaw] uses 15 + P0/3), and the
 whole GB/T 5599 criterion (0.5–10 Hz band-pass, six consecutive peaks ≥ 8
 m/s²).  The Butterworth order (``order=4``, SciPy's N; a band-pass then has 8
 poles) and causal filtering (``zero_phase=False``) are this library's choices.
 
-Peaks (GB/T 5599, seed 001)
+Peaks (GB/T 5599, [Loco-hunting])
 ---------------------------
 The filtered acceleration is cut into half-waves at its sign changes (a
 sample >= 0 counts as positive); the peak of a half-wave is its largest
@@ -257,7 +257,7 @@ def gbt5599_stability(acc: ArrayLike, dt: float, *, band=(0.5, 10.0), order: int
 
     Band-pass ``band`` (0.5–10 Hz, Butterworth of prototype order ``order``),
     then the six-peak rule: unstable when ``n_peaks`` consecutive half-wave
-    peaks reach ``limit`` (8 m/s^2).  ``value`` is seed 001's max AP(t).
+    peaks reach ``limit`` (8 m/s^2).  ``value`` is [Loco-hunting]'s max AP(t).
     All numbers are unverified defaults (REFERENCES.md §6.3).
 
     Args:
@@ -276,9 +276,9 @@ def gbt5599_stability(acc: ArrayLike, dt: float, *, band=(0.5, 10.0), order: int
 
 def a_high(acc: ArrayLike, dt: float, *, band=(0.5, 10.0), order: int = 4, zero_phase: bool = False,
            q: float = 99.85, prefiltered: bool = False) -> Array:
-    """Seed 000's stability index A_high: maximum band-passed frame acceleration after outlier removal.
+    """[EMU-wear]'s stability index A_high: maximum band-passed frame acceleration after outlier removal.
 
-    The seed does not define its outlier removal; here the maximum is the
+    The paper does not define its outlier removal; here the maximum is the
     ``q``-th percentile of |a| (99.85 %, the EN 14363 convention; ``q=100`` is
     the plain maximum).  ``band`` 0.5–10 Hz as in GB/T 5599; ``prefiltered``
     skips the band-pass (e.g. to share it with `gbt5599_stability`).
@@ -350,7 +350,7 @@ def track_shift_force(sum_y: ArrayLike, dt: float, *, speed: float, static_wheel
                       alpha: float = 1.0, limit: ArrayLike | None = None, lowpass: float | None = 20.0,
                       order: int = 4, zero_phase: bool = False, window: float = 2.0, step: float = 0.5,
                       q=(0.15, 99.85)) -> Assessment:
-    """Track shift force (ΣY)2m (EN 14363, Prud'homme), seed 003 eq. 1/3.
+    """Track shift force (ΣY)2m (EN 14363, Prud'homme), [Bogie-GSA] eq. 1/3.
 
     20 Hz low-pass, 2 m sliding mean every 0.5 m, value = max(|P99.85|, |P0.15|)
     [N]; limit α(10 kN + 2Q0/3) with α = 1 (passenger) or 0.85 (freight),
@@ -370,12 +370,12 @@ def derailment_coefficient(Y: ArrayLike, Q: ArrayLike, dt: float, *, speed: floa
                            lowpass: float | None = 20.0, order: int = 4, zero_phase: bool = False,
                            window: float = 2.0, step: float = 0.5, q=(0.15, 99.85),
                            q_floor: float = 100.0) -> Assessment:
-    """Derailment coefficient (Y/Q)2m of one wheel (EN 14363 processing; seed 003 eq. 6/7).
+    """Derailment coefficient (Y/Q)2m of one wheel (EN 14363 processing; [Bogie-GSA] eq. 6/7).
 
     Y/Q with Q floored at ``q_floor`` [N] (wheel lift), 20 Hz low-pass, 2 m
     sliding mean every 0.5 m, value = max(|P99.85|, |P0.15|) (both signs, so
     the sign convention of Y does not matter); limit 0.8 (unverified default;
-    seed 004 uses 0.9 in 250–400 m curves).
+    [Li-yaw] uses 0.9 in 250–400 m curves).
     """
     Y, Q = _check_1d(Y, "Y"), _check_1d(Q, "Q")
     ratio = Y / jnp.maximum(Q, q_floor)
@@ -406,7 +406,7 @@ def wheelset_lateral_force(sum_y: ArrayLike, dt: float, *, axle_load: ArrayLike 
                            q: float = 100.0) -> Assessment:
     """Wheelset lateral force H = |ΣY| against H_lim = a + b P0 (GB/T: 10 kN + P0/3).
 
-    P0 = ``axle_load`` [N] (static axle load); seed 004 uses a = 15 kN.  Value
+    P0 = ``axle_load`` [N] (static axle load); [Li-yaw] uses a = 15 kN.  Value
     = the ``q``-th percentile of |H| (100 = maximum), optionally low-passed
     (unverified defaults).
     """

@@ -1,6 +1,6 @@
-"""Wear indices: the wear number Tγ (seed 000 eq. 1), the energy wear index
-Γ_W (seed 003 eq. 12) and the hollow wear index HWI with its window wear
-numbers (seed 000 eqs. 2-5), exact and smooth.
+"""Wear indices: the wear number Tγ ([EMU-wear] eq. 1), the energy wear index
+Γ_W ([Bogie-GSA] eq. 12) and the hollow wear index HWI with its window wear
+numbers ([EMU-wear] eqs. 2-5), exact and smooth.
 
 Wear number
 -----------
@@ -9,13 +9,13 @@ Kalker's convention (forces on the wheel oppose the creepages, as in
 `jaxrail.contact.creep`) both products are <= 0, so this equals
 ``CreepForces.wear_number`` = −(Fx ξ + Fy η).
 
-Energy wear index (seed 003 eq. 12)
+Energy wear index ([Bogie-GSA] eq. 12)
 -----------------------------------
 Γ_W = sqrt( 1/(t_f − t_0) ∫ (|Fξ vξ| + |Fη vη| + |M φ|)² dt ): the rms over
 the record of the frictional power per unit rolling speed [N] (multiply by
 the speed for W: ``speed=``).  The integral is the trapezoidal rule.
 
-Hollow wear index (seed 000 §3.2)
+Hollow wear index ([EMU-wear] §3.2)
 ---------------------------------
 From a series of contact positions y_i on the wheel [m] and wear numbers
 T_i [N] (one wheel, or several wheels' series concatenated):
@@ -64,20 +64,20 @@ __all__ = [
     "HWI_Y_RANGE",
 ]
 
-#: seed 000's window width on the wheel [m].
+#: [EMU-wear]'s window width on the wheel [m].
 HWI_WINDOW = 0.5e-3
 #: default wheel coordinate range covered by the windows [m] (tape circle at 0, flange negative).
 HWI_Y_RANGE = (-0.04, 0.04)
 
 
 def wear_number(Tx: ArrayLike, Ty: ArrayLike, gamma_x: ArrayLike, gamma_y: ArrayLike) -> Array:
-    """Tγ = |Tx γx + Ty γy| [N] (seed 000 eq. 1), elementwise."""
+    """Tγ = |Tx γx + Ty γy| [N] ([EMU-wear] eq. 1), elementwise."""
     return jnp.abs(jnp.asarray(Tx) * jnp.asarray(gamma_x) + jnp.asarray(Ty) * jnp.asarray(gamma_y))
 
 
 def frictional_power(Fx: ArrayLike, Fy: ArrayLike, Mz: ArrayLike, xi: ArrayLike, eta: ArrayLike,
                      phi: ArrayLike, *, speed: ArrayLike | None = None, eps: float = 0.0) -> Array:
-    """|Fξ vξ| + |Fη vη| + |M φ| (seed 003 eq. 10 with absolute values) [N], times ``speed`` [W].
+    """|Fξ vξ| + |Fη vη| + |M φ| ([Bogie-GSA] eq. 10 with absolute values) [N], times ``speed`` [W].
 
     ``eps > 0`` uses the smooth |x| ≈ sqrt(x² + eps²) − eps (width eps in N).
     """
@@ -88,7 +88,7 @@ def frictional_power(Fx: ArrayLike, Fy: ArrayLike, Mz: ArrayLike, xi: ArrayLike,
 
 def energy_wear_index(Fx: ArrayLike, Fy: ArrayLike, Mz: ArrayLike, xi: ArrayLike, eta: ArrayLike,
                       phi: ArrayLike, dt: float, *, speed: ArrayLike | None = None, eps: float = 0.0) -> Array:
-    """Seed 003 eq. 12: Γ_W = rms over the record of the frictional power (trapezoidal rule).
+    """[Bogie-GSA] eq. 12: Γ_W = rms over the record of the frictional power (trapezoidal rule).
 
     All inputs are 1-D time series of one contact (forces on the wheel [N, N m],
     creepages [-, -, 1/m]); ``dt`` [s].  Units N (J/m), or W with ``speed``.
@@ -102,7 +102,7 @@ def energy_wear_index(Fx: ArrayLike, Fy: ArrayLike, Mz: ArrayLike, xi: ArrayLike
 
 
 class HWIResult(eqx.Module):
-    """Hollow wear index and its window quantities (seed 000 eqs. 2-5).
+    """Hollow wear index and its window quantities ([EMU-wear] eqs. 2-5).
 
     Attributes:
         value: HWI = max WWN / bandwidth [N/m].
@@ -146,7 +146,7 @@ def _inputs(y, wear):
 
 def hollow_wear_index(y: ArrayLike, wear: ArrayLike, *, window: float = HWI_WINDOW,
                       y_range=HWI_Y_RANGE, q=(0.15, 99.85)) -> HWIResult:
-    """Seed 000's hollow wear index, exact histogram form.
+    """[EMU-wear]'s hollow wear index, exact histogram form.
 
     Args:
         y: contact positions on the wheel [m], 1-D (any number of samples).

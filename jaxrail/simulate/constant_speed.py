@@ -1,4 +1,4 @@
-"""Constant-speed method (seeds 000, 001): excite on an irregular section, then watch the
+"""Constant-speed method ([EMU-wear] and [Loco-hunting]): excite on an irregular section, then watch the
 wheelset lateral motion on smooth track decay (stable) or persist/grow (hunting).
 
     res = constant_speed_method(model, speeds, irregularity=irr, t_final=8.0)

@@ -167,7 +167,7 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
 
     Args:
         model: any jaxrail model (``rhs``, ``inputs``, ``layout``).
-        threshold: damping-ratio threshold ζ_t (0: the Hopf point; seed 001 uses 0.05).
+        threshold: damping-ratio threshold ζ_t (0: the Hopf point; [Loco-hunting] uses 0.05).
         bracket: (v_lo, v_hi) [m/s], 0 < v_lo < v_hi.
         n_sweep: speeds of the coarse sweep (≥ 2); a crossing-and-recovery inside one
             sweep interval can be missed.

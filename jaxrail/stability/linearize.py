@@ -1,5 +1,5 @@
 """Exact linearisation x' ≈ A (x − x*) of any jaxrail model (``jax.jacfwd`` of the rhs),
-the lateral-only sub-system, and equivalent linearisations of clearances (seed 001 eq. 7).
+the lateral-only sub-system, and equivalent linearisations of clearances ([Loco-hunting] eq. 7).
 """
 
 from __future__ import annotations
@@ -91,21 +91,21 @@ def lateral_indices(model, speed: float = 50.0) -> np.ndarray:
     pass them as ``states=`` to be exact.
     """
     lay = model.layout
-    seed = [i for i, (d, k) in enumerate(zip(lay.dofs, lay.kinds)) if k != "internal" and d in LATERAL_DOFS]
+    lateral = [i for i, (d, k) in enumerate(zip(lay.dofs, lay.kinds)) if k != "internal" and d in LATERAL_DOFS]
     try:
         A = np.asarray(jax.device_get(linearize(model, speed)))
     except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError, TypeError):
         A = None
     if A is None or not np.all(np.isfinite(A)):
-        keep = list(seed)
+        keep = list(lateral)
         for i, (name, k) in enumerate(zip(lay.names, lay.kinds)):
             if k == "internal" and not any(h in name.lower() for h in _VERTICAL_HINTS):
                 keep.append(i)
         return np.asarray(sorted(keep), dtype=int)
     adj = (A != 0) | (A.T != 0)
     keep = np.zeros(lay.n_states, bool)
-    keep[seed] = True
-    frontier = list(seed)
+    keep[lateral] = True
+    frontier = list(lateral)
     while frontier:
         i = frontier.pop()
         for j in np.nonzero(adj[i] & ~keep)[0]:
@@ -116,18 +116,18 @@ def lateral_indices(model, speed: float = 50.0) -> np.ndarray:
 
 def equivalent_clearance_stiffness(stiffness: ArrayLike, amplitude: ArrayLike,
                                    clearance: ArrayLike = 0.5e-3) -> Array:
-    """Equivalent (secant) stiffness of a spring behind a lateral clearance, seed 001 eq. 7.
+    """Equivalent (secant) stiffness of a spring behind a lateral clearance, [Loco-hunting] eq. 7.
 
         Keq = 0                      for Y <= c
         Keq = K (Y − c) / Y          for Y >  c
 
     Args:
-        stiffness: K [N/m] (seed 001: axlebox lateral stiffness 5.1 kN/mm = 5.1e6 N/m).
+        stiffness: K [N/m] ([Loco-hunting]: axlebox lateral stiffness 5.1 kN/mm = 5.1e6 N/m).
         amplitude: relative wheelset-to-frame displacement amplitude Y_w2b [m] (> 0).
-        clearance: c [m] (seed 001: 0.5 mm).
+        clearance: c [m] ([Loco-hunting]: 0.5 mm).
 
     Returns:
-        Keq [N/m]; differentiable in K, Y and c (the kink at Y = c is kept, as in the seed).
+        Keq [N/m]; differentiable in K, Y and c (the kink at Y = c is kept, as in the paper).
     """
     K, Y, c = (jnp.asarray(a, dtype=jnp.result_type(float)) for a in (stiffness, amplitude, clearance))
     try:

@@ -2,7 +2,7 @@
 mode shapes, energy shares by body and DOF, and a mode classifier.
 
 Sign convention (DESIGN.md): damping ratio ζ = −Re(λ)/|λ|, positive = damped; damped
-frequency f = |Im λ|/2π [Hz].  Seeds 000 and 004 print Re(λ)/|λ| (= −ζ).
+frequency f = |Im λ|/2π [Hz].  [EMU-wear] and [Li-yaw] print Re(λ)/|λ| (= −ζ).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ __all__ = ["Modes", "modes", "eig", "min_damping_ratio", "classify", "KINDS", "H
 #: Mode labels; ``Modes.kind_code`` indexes this tuple.
 KINDS = ("overdamped", "wheelset_kinematic", "bogie_hunting", "carbody_hunting", "carbody_lateral",
          "carbody_yaw", "carbody_roll", "vertical", "other")
-#: The hunting family (seed 000: primary = carbody hunting, secondary = bogie hunting).
+#: The hunting family ([EMU-wear]: primary = carbody hunting, secondary = bogie hunting).
 HUNTING_KINDS = ("wheelset_kinematic", "bogie_hunting", "carbody_hunting")
 
 #: Classifier thresholds (docs/stability.md).
@@ -252,7 +252,7 @@ class Modes(eqx.Module):
         return np.isin(np.asarray(self.kind_code), codes) & np.asarray(self.upper)
 
     def least_damped(self, kinds=HUNTING_KINDS) -> int:
-        """Index of the least-damped upper mode among ``kinds`` (seed 000's THMM for the
+        """Index of the least-damped upper mode among ``kinds`` ([EMU-wear]'s THMM for the
         hunting kinds); -1 if there is none.  Unbatched results only."""
         mask = self.select(kinds)
         if not mask.any():
@@ -314,7 +314,7 @@ def min_damping_ratio(model, speed, x_eq=None, *, args=None, states=None, kinds=
                       min_frequency: float = 0.0) -> Float[Array, ""]:
     """ζ of the least-damped oscillatory mode (optionally among ``kinds``), differentiable.
 
-    The seed 004 objectives ζ_low / ζ_high are this at the two conicities.  The mode
+    The [Li-yaw] objectives ζ_low / ζ_high are this at the two conicities.  The mode
     choice is discrete (no gradient); the value's gradient is the exact eigenvalue
     derivative of the chosen mode.  Returns 1.0 when no mode qualifies.
     """

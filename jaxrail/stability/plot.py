@@ -1,7 +1,7 @@
-"""Seeds-style figures for linear stability (matplotlib, imported lazily).
+"""Figures in the style of the papers (docs/references.md) for linear stability (matplotlib, imported lazily).
 
 Axes use the library sign convention ζ = −Re λ/|λ| (positive = damped) unless
-``seed_sign=True`` (seeds 000/004 print Re λ/|λ|).  Speeds on axes in km/h.
+``re_lambda_sign=True`` ([EMU-wear] and [Li-yaw] print Re λ/|λ|).  Speeds on axes in km/h.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ def _axes(ax):
 
 
 def plot_root_locus(locus, ax=None, *, f_max: float | None = 15.0, kinds=None, highlight=HUNTING_KINDS,
-                    thresholds=(0.0, 0.05), seed_sign: bool = False, marker_size=(6.0, 60.0), label=None,
+                    thresholds=(0.0, 0.05), re_lambda_sign: bool = False, marker_size=(6.0, 60.0), label=None,
                     mark=None, mark_label="THMM (threatening hunting mode: least-damped hunting mode per speed)"):
     """ζ (x) against damped frequency f [Hz] (y), one marker per mode and path point, marker
-    size growing with the path parameter (seed 000 Fig. 11, seed 001 Fig. 9, seed 004 Fig. 8).
+    size growing with the path parameter ([EMU-wear] Fig. 11, [Loco-hunting] Fig. 9, [Li-yaw] Fig. 8).
 
     Hunting modes (``highlight``) are drawn in colour, the others in grey; dashed lines at
     the damping thresholds.  The legend says what the marker size means (the smallest and
@@ -49,7 +49,7 @@ def plot_root_locus(locus, ax=None, *, f_max: float | None = 15.0, kinds=None, h
         ok = np.isfinite(zm) & np.isfinite(fm)
         if ok.any():
             f_max = max(f_max, 1.05 * float(fm[ok].max()))
-    z = np.asarray(locus.damping_ratio) * (-1.0 if seed_sign else 1.0)
+    z = np.asarray(locus.damping_ratio) * (-1.0 if re_lambda_sign else 1.0)
     f = np.asarray(locus.frequency)
     up = np.asarray(locus.upper) & (f > 0) & (f <= f_max)
     kind = np.asarray(locus.kind)
@@ -66,10 +66,10 @@ def plot_root_locus(locus, ax=None, *, f_max: float | None = 15.0, kinds=None, h
             ax.scatter(z[mk], f[mk], s=S[mk], marker="o", facecolors="none", edgecolors=colour, linewidths=1.0,
                        label=kname if label is None else f"{label}: {kname}")
     if mark is not None and ok.any():
-        ax.scatter(zm[ok] * (-1.0 if seed_sign else 1.0), fm[ok], marker="x", color="k", s=25, linewidths=1.0,
+        ax.scatter(zm[ok] * (-1.0 if re_lambda_sign else 1.0), fm[ok], marker="x", color="k", s=25, linewidths=1.0,
                    label=mark_label)
     for i, t in enumerate(thresholds):
-        ax.axvline(-t if seed_sign else t, color="r", ls="--", lw=0.8,
+        ax.axvline(-t if re_lambda_sign else t, color="r", ls="--", lw=0.8,
                    label="damping thresholds ζ = " + ", ".join(f"{x:g}" for x in thresholds) if i == 0 else None)
     name = getattr(locus, "parameter_name", "speed")
     lo_hi = (p * 3.6 if name == "speed" else p)[[int(np.argmin(p)), int(np.argmax(p))]]
@@ -77,7 +77,7 @@ def plot_root_locus(locus, ax=None, *, f_max: float | None = 15.0, kinds=None, h
     for size, value in zip(marker_size, lo_hi):
         ax.scatter([], [], s=size, marker="o", facecolors="none", edgecolors="k", linewidths=0.7,
                    label=f"marker size: {name} {value:.4g}{unit}")
-    ax.set_xlabel("damping ratio " + ("Re λ/|λ|" if seed_sign else "ζ = −Re λ/|λ|"))
+    ax.set_xlabel("damping ratio " + ("Re λ/|λ|" if re_lambda_sign else "ζ = −Re λ/|λ|"))
     ax.set_ylabel("damped frequency f [Hz]")
     ax.set_ylim(0.0, f_max)
     ax.grid(True, alpha=0.3)

@@ -1,5 +1,5 @@
 """Root loci along a path in speed, conicity or any parameter leaf, with mode tracking,
-and seed 000's threatening hunting mode (THMM) and velocity jump (VJ).
+and [EMU-wear]'s threatening hunting mode (THMM) and velocity jump (VJ).
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def root_locus(model, path, *, update: Callable | str | None = None, where: Call
         path: 1-D array of path values: speeds [m/s] (default), or parameter values when
             ``update``/``where`` is given.
         update: ``update(model, value) -> model`` for a parameter path, or ``"conicity"``
-            (`with_conicity`, seed 000/001 conicity loci).
+            (`with_conicity`, [EMU-wear]/001 conicity loci).
         where: alternative to ``update``: ``where(model)`` picks the leaf set to each value
             (``eqx.tree_at``), e.g. ``lambda m: m.kpsi``.
         speed: forward speed [m/s] for a parameter path (scalar or shape (k,)).
@@ -222,7 +222,7 @@ def _root_locus(model, path, speeds, x_eq, *, update, where, idx, track, name):
 
 
 def thmm(locus, kinds=HUNTING_KINDS):
-    """Seed 000's threatening hunting mode at each path point: the least-damped upper mode
+    """[EMU-wear]'s threatening hunting mode at each path point: the least-damped upper mode
     among ``kinds``.
 
     Returns:
@@ -242,9 +242,9 @@ def thmm(locus, kinds=HUNTING_KINDS):
 
 
 def velocity_jump(locus, *, from_kind: str = "carbody_hunting", to_kind: str = "bogie_hunting") -> float:
-    """Seed 000's velocity jump VJ [m/s]: the first speed of a speed locus at which the THMM
+    """[EMU-wear]'s velocity jump VJ [m/s]: the first speed of a speed locus at which the THMM
     changes from ``from_kind`` (primary hunting) to ``to_kind`` (secondary hunting);
-    +inf when it does not happen in the sweep (seed 000 Table 5 prints ">900 km/h")."""
+    +inf when it does not happen in the sweep ([EMU-wear] Table 5 prints ">900 km/h")."""
     t = thmm(locus)
     v = np.asarray(locus.speed)
     k = t["kind"]

@@ -2,7 +2,7 @@
 
 Layering inside the package (imports point downward only)::
 
-    scenarios.py (seed presets)      -> layout.py, speed.py, synthesis.py
+    scenarios.py (papers' presets)   -> layout.py, speed.py, synthesis.py
     layout.py (Track, straight, curve) -> irregularity.py, state.py
     synthesis.py (irregularity)      -> spectra.py, irregularity.py
     irregularity.py (Irregularity, window, CSV) -> jaxrail._spline
@@ -16,9 +16,9 @@ from jaxrail.track.irregularity import (CHANNELS, Irregularity, load_irregularit
 from jaxrail.track.layout import (GRAVITY, RAIL_DISTANCE, Track, angle_to_cant, cant_deficiency, cant_to_angle,
                                   curve, equilibrium_cant, equilibrium_speed, quasi_static_acceleration, straight,
                                   track_plane_acceleration)
-from jaxrail.track.scenarios import (SEED003_TABLE, Scenario, seed000_constant_speed_irregularity, seed000_curve,
-                                     seed001_decreasing_speed, seed001_decreasing_speed_irregularity,
-                                     seed001_ride_irregularity, seed003_scenario, seed003_scenarios, seed004_curve)
+from jaxrail.track.scenarios import (OPERATING_SCENARIOS, Scenario, aar5_irregularity, decreasing_speed_irregularity,
+                                     decreasing_speed_profile, operating_scenario, operating_scenarios, r300_curve,
+                                     r5000_curve, ride_irregularity)
 from jaxrail.track.spectra import ERRIB176, FRA, Chinese, German, Spectrum, spectra_names, spectrum
 from jaxrail.track.speed import ConstantSpeed, LinearSpeed
 from jaxrail.track.state import TrackState
@@ -32,7 +32,7 @@ __all__ = [
     "irregularity", "irregularities", "sample",
     "Spectrum", "German", "ERRIB176", "FRA", "Chinese", "spectrum", "spectra_names",
     "ConstantSpeed", "LinearSpeed",
-    "Scenario", "SEED003_TABLE", "seed000_curve", "seed004_curve", "seed003_scenario", "seed003_scenarios",
-    "seed001_decreasing_speed", "seed001_decreasing_speed_irregularity", "seed001_ride_irregularity",
-    "seed000_constant_speed_irregularity",
+    "Scenario", "OPERATING_SCENARIOS", "r5000_curve", "r300_curve", "operating_scenario", "operating_scenarios",
+    "decreasing_speed_profile", "decreasing_speed_irregularity", "ride_irregularity",
+    "aar5_irregularity",
 ]

@@ -1,7 +1,16 @@
-"""The seeds' track scenarios as presets (shared/seeds/000-004).
+"""The track scenarios of the studies jaxrail reproduces, as presets (the papers are listed
+in docs/references.md).
+
+- `r5000_curve`: the R5000 m curving check of [EMU-wear];
+- `r300_curve`: the R300 m curve of [Li-yaw] (Table 3);
+- `OPERATING_SCENARIOS`, `operating_scenario`, `operating_scenarios`: the operational
+  scenarios OS1–OS5 of [Bogie-GSA] (Table 2), keyed by the paper's own names;
+- `decreasing_speed_profile`, `decreasing_speed_irregularity`, `ride_irregularity`: the
+  decreasing-speed runs and ride excitation of [Loco-hunting];
+- `aar5_irregularity`: the AAR class 5 excitation of [EMU-wear]'s constant-speed method.
 
 Each preset returns a `Scenario` (track + speed profile) or an
-`Irregularity`.  Where a seed does not state a number that a track needs
+`Irregularity`.  Where a paper does not state a number that a track needs
 (transition and body lengths, curve direction, spectrum level), the preset
 chooses one and says so in its docstring; every such choice is a keyword
 argument.
@@ -16,8 +25,8 @@ from jaxrail.track.layout import Track, curve, straight
 from jaxrail.track.speed import ConstantSpeed, LinearSpeed
 from jaxrail.track.synthesis import irregularity
 
-#: seed 003, Table 2: name -> (radius [m] or None for tangent, speed [km/h], cant [mm])
-SEED003_TABLE = {
+#: [Bogie-GSA], Table 2: name -> (radius [m] or None for tangent, speed [km/h], cant [mm])
+OPERATING_SCENARIOS = {
     "OS1": (300.0, 88.0, 150.0),
     "OS2": (600.0, 125.0, 150.0),
     "OS3": (1000.0, 161.0, 150.0),
@@ -42,13 +51,13 @@ class Scenario(eqx.Module):
     description: str = eqx.field(static=True, default="")
 
 
-def seed000_curve(speed_kmh: float = 350.0, *, irregularity: Irregularity | None = None,
-                  length: float = 1000.0, transition: float = 600.0, start: float = 300.0,
-                  direction: str = "left") -> Scenario:
-    """Seed 000's curving check: R = 5000 m with 110 mm cant deficiency (GB/T 5599 indices).
+def r5000_curve(speed_kmh: float = 350.0, *, irregularity: Irregularity | None = None,
+                length: float = 1000.0, transition: float = 600.0, start: float = 300.0,
+                direction: str = "left") -> Scenario:
+    """[EMU-wear]'s curving check: R = 5000 m with 110 mm cant deficiency (GB/T 5599 indices).
 
-    The seed states only the radius and the cant deficiency.  The cant is set so
-    that the deficiency is 110 mm at ``speed_kmh`` (default 350 km/h, the seed's
+    The paper states only the radius and the cant deficiency.  The cant is set so
+    that the deficiency is 110 mm at ``speed_kmh`` (default 350 km/h, the paper's
     highest evaluation speed): h = 1.5 v^2 / (g R) - 0.110 = 179.1 mm at
     350 km/h.  Transition 600 m, body 1000 m, tangent 300 m and a left curve are
     jaxrail's choices.
@@ -56,35 +65,35 @@ def seed000_curve(speed_kmh: float = 350.0, *, irregularity: Irregularity | None
     v = speed_kmh / 3.6
     tr = curve(5000.0, speed=v, cant_deficiency=0.110, length=length, transition=transition,
                direction=direction, start=start, irregularity=irregularity)
-    return Scenario(tr, ConstantSpeed(v), "seed000-R5000",
-                    f"seed 000: R5000 m, 110 mm cant deficiency at {speed_kmh:g} km/h")
+    return Scenario(tr, ConstantSpeed(v), "R5000",
+                    f"[EMU-wear]: R5000 m, 110 mm cant deficiency at {speed_kmh:g} km/h")
 
 
-def seed004_curve(*, irregularity: Irregularity | None = None, length: float = 300.0, transition: float = 100.0,
-                  start: float = 100.0, direction: str = "left") -> Scenario:
-    """Seed 004 Table 3, curved track: R = 300 m, 125 mm superelevation, 70 km/h (rail cant 1/40).
+def r300_curve(*, irregularity: Irregularity | None = None, length: float = 300.0, transition: float = 100.0,
+               start: float = 100.0, direction: str = "left") -> Scenario:
+    """[Li-yaw] Table 3, curved track: R = 300 m, 125 mm superelevation, 70 km/h (rail cant 1/40).
 
     Cant deficiency 67.7 mm, a_q = 0.443 m/s^2.  Transition 100 m, body 300 m,
-    tangent 100 m and a left curve are jaxrail's choices (not in the seed).
+    tangent 100 m and a left curve are jaxrail's choices (not in the paper).
     """
     tr = curve(300.0, 0.125, length=length, transition=transition, direction=direction, start=start,
                irregularity=irregularity)
-    return Scenario(tr, ConstantSpeed(70.0 / 3.6), "seed004-R300", "seed 004 Table 3: R300 m, 125 mm, 70 km/h")
+    return Scenario(tr, ConstantSpeed(70.0 / 3.6), "R300", "[Li-yaw] Table 3: R300 m, 125 mm, 70 km/h")
 
 
-def seed003_scenario(name: str, *, irregularity: Irregularity | None = None,
-                     duration: float = 60.0) -> Scenario:
-    """One of seed 003's operational scenarios OS1-OS5 (Table 2).
+def operating_scenario(name: str, *, irregularity: Irregularity | None = None,
+                       duration: float = 60.0) -> Scenario:
+    """One of [Bogie-GSA]'s operational scenarios OS1-OS5 (Table 2).
 
-    Right-hand curves (the seed's vehicle runs "on a right hand curved track"
+    Right-hand curves (the paper's vehicle runs "on a right hand curved track"
     on OS1-OS4) entered after a 300 m tangent and a 200 m clothoid
     transition; the body is long enough for ``duration`` seconds (60 s in the
-    seed) at the scenario speed.  OS5 is tangent track at 300 km/h.  The
-    scenarios run at a_q of about 1.0 m/s^2 (seed: a_y,lim = 0.98 m/s^2).
+    paper) at the scenario speed.  OS5 is tangent track at 300 km/h.  The
+    scenarios run at a_q of about 1.0 m/s^2 (the paper: a_y,lim = 0.98 m/s^2).
     """
-    if name not in SEED003_TABLE:
-        raise ValueError(f"seed003_scenario: name must be one of {tuple(SEED003_TABLE)}, got {name!r}")
-    radius, v_kmh, cant_mm = SEED003_TABLE[name]
+    if name not in OPERATING_SCENARIOS:
+        raise ValueError(f"operating_scenario: name must be one of {tuple(OPERATING_SCENARIOS)}, got {name!r}")
+    radius, v_kmh, cant_mm = OPERATING_SCENARIOS[name]
     v = v_kmh / 3.6
     if radius is None:
         tr = straight(irregularity)
@@ -92,36 +101,36 @@ def seed003_scenario(name: str, *, irregularity: Irregularity | None = None,
         body = max(v * duration - 500.0, 100.0)
         tr = curve(radius, cant_mm / 1000.0, length=body, transition=200.0, direction="right", start=300.0,
                    irregularity=irregularity)
-    return Scenario(tr, ConstantSpeed(v), f"seed003-{name}", f"seed 003 Table 2 {name}")
+    return Scenario(tr, ConstantSpeed(v), name, f"[Bogie-GSA] Table 2 {name}")
 
 
-def seed003_scenarios(*, irregularity: Irregularity | None = None) -> dict[str, Scenario]:
-    """All of seed 003's scenarios OS1-OS5 (see `seed003_scenario`)."""
-    return {k: seed003_scenario(k, irregularity=irregularity) for k in SEED003_TABLE}
+def operating_scenarios(*, irregularity: Irregularity | None = None) -> dict[str, Scenario]:
+    """All of [Bogie-GSA]'s scenarios OS1-OS5 (see `operating_scenario`)."""
+    return {k: operating_scenario(k, irregularity=irregularity) for k in OPERATING_SCENARIOS}
 
 
-def seed001_decreasing_speed(v_min_kmh: float = 100.0, *, smoothing: float = 0.5) -> LinearSpeed:
-    """Seed 001 §5.1: 700 km/h, deceleration 5.56 m/s^2, floored smoothly at ``v_min_kmh`` (jaxrail's choice)."""
+def decreasing_speed_profile(v_min_kmh: float = 100.0, *, smoothing: float = 0.5) -> LinearSpeed:
+    """[Loco-hunting] §5.1: 700 km/h, deceleration 5.56 m/s^2, floored smoothly at ``v_min_kmh`` (jaxrail's choice)."""
     return LinearSpeed(700.0 / 3.6, -5.56, v_min_kmh / 3.6, smoothing=smoothing)
 
 
-def seed001_decreasing_speed_irregularity(seed, *, level: str = "low", start: float = 0.0) -> Irregularity:
-    """Seed 001 §5.1 excitation: 2 s at 700 km/h (388.9 m), wavelengths 40-100 m, 30 harmonics.
+def decreasing_speed_irregularity(seed, *, level: str = "low", start: float = 0.0) -> Irregularity:
+    """[Loco-hunting] §5.1 excitation: 2 s at 700 km/h (388.9 m), wavelengths 40-100 m, 30 harmonics.
 
-    The spectrum is ERRI B176 (the seed's spectrum for its line); the level
+    The spectrum is ERRI B176 (the paper's spectrum for its line); the level
     (``'low'``) is jaxrail's choice.
     """
     return irregularity(f"erri-b176-{level}", 2.0 * 700.0 / 3.6, seed, wavelengths=(40.0, 100.0),
                         n_harmonics=30, ds=0.5, start=start)
 
 
-def seed001_ride_irregularity(seed, length: float = 2000.0, *, level: str = "low") -> Irregularity:
-    """Seed 001 ride runs: ERRI B176, wavelengths 1-139 m, 300 harmonics (level ``'low'``: jaxrail's choice)."""
+def ride_irregularity(seed, length: float = 2000.0, *, level: str = "low") -> Irregularity:
+    """[Loco-hunting] ride runs: ERRI B176, wavelengths 1-139 m, 300 harmonics (level ``'low'``: jaxrail's choice)."""
     return irregularity(f"erri-b176-{level}", length, seed, wavelengths=(1.0, 139.0), n_harmonics=300, ds=0.125)
 
 
-def seed000_constant_speed_irregularity(seed, *, start: float = 0.0) -> Irregularity:
-    """Seed 000 constant-speed method: 200 m of AAR class 5 (= FRA class 5 here), then smooth track.
+def aar5_irregularity(seed, *, start: float = 0.0) -> Irregularity:
+    """[EMU-wear] constant-speed method: 200 m of AAR class 5 (= FRA class 5 here), then smooth track.
 
     The FFT harmonic set needs lambda_max <= 200 m, so the band is 1.524-200 m
     (the FRA default band is 1.524-304.8 m).

@@ -61,7 +61,7 @@ class LinearSpeed(eqx.Module):
     exactly v_min.  The distance is the exact closed-form integral.  With
     a > 0 the speed rises without bound (the floor is then irrelevant).
 
-    Seed 001 §5.1: ``LinearSpeed(700 / 3.6, -5.56, v_min)``.
+    [Loco-hunting] §5.1: ``LinearSpeed(700 / 3.6, -5.56, v_min)``.
 
     Attributes:
         v0: speed at t = 0 [m/s], > 0.

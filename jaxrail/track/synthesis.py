@@ -20,7 +20,7 @@ Two ways of choosing the harmonics:
   sum_k A_k^2 / 2 = sum_k S(Omega_k) w_k exactly (orthogonality), and the periodogram is the target
   PSD at every in-band bin.
 * ``n_harmonics=N``: N harmonics at the midpoints of N equal bins of
-  Omega in the band (as in seed 001: 40-100 m, 30 harmonics), summed directly.
+  Omega in the band (as in [Loco-hunting]: 40-100 m, 30 harmonics), summed directly.
 
 Everything is pure JAX: `sample` and `irregularity` are jit-able and
 `vmap`-able over seeds (int seeds or key arrays); shapes depend only on the

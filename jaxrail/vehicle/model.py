@@ -107,9 +107,9 @@ class VehicleModel(eqx.Module):
             wheelset (front first; same number of nodes), e.g. worn and new wheels.
         creep: a creep law (default ``Polach()``); ``mu`` lives in the law.
         config: ``"full"`` (frames and carbody with y, z, phi, theta, psi) or ``"lateral"``
-            (y, phi, psi only: seed 002's 17-DOF set plus damper states).
+            (y, phi, psi only: [Zhang2025]'s 17-DOF set plus damper states).
         speed_state: forward speed (and distance) as states, decelerated by the
-            longitudinal creep forces (for DELR, seed 001 eq. 6).
+            longitudinal creep forces (for DELR, [Loco-hunting] eq. 6).
         gauge_irregularity: evaluate left/right contact at y_rel -+ gauge/2 (two table
             look-ups per wheelset) so gauge irregularities act.
         hertz_method: ``"fast"`` (default, smooth fit, 6e-6 relative) or ``"exact"``.

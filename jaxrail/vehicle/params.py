@@ -115,7 +115,7 @@ class Damper(eqx.Module, _Replace):
     F = c v for |v| <= v_u, F = sign(v) [c v_u + c2 (|v| - v_u)] beyond, where
     c = ``damping`` [N s/m], c2 = ``unloaded_damping`` [N s/m] and v_u = ``unload_velocity``
     [m/s] (the unloading force is c v_u).  ``series_stiffness`` [N/m] is the stiffness of the
-    mounting seats, joints and oil in series (seed 000 eq. 7), used where the element is a
+    mounting seats, joints and oil in series ([EMU-wear] eq. 7), used where the element is a
     Maxwell element (yaw and lateral dampers); ``height`` [m] its height above rail.
     """
 
@@ -146,7 +146,7 @@ class PrimarySuspension(eqx.Module, _Replace):
     the vertical damper (bilinear, no series spring); ``height`` [m] height of the element
     point above rail.  Axlebox lateral clearance: the lateral force is
     ky d + k_c D(d), D a smoothed dead band of half-width ``lateral_clearance`` [m]
-    (seed 001: 0.5 mm with k_c = ``clearance_stiffness`` = 5.1 MN/m; eq. 7).
+    ([Loco-hunting]: 0.5 mm with k_c = ``clearance_stiffness`` = 5.1 MN/m; eq. 7).
     """
 
     kx: Float[Array, ""] = _leaf()
@@ -225,10 +225,10 @@ class YawDamper(eqx.Module, _Replace):
 
     Each bogie has one damper per side.  The frame end sits at
     (x_bogie + s_f ``frame_offset``, +-``semi_spacing``, ``damper.height``); the damper has plan
-    length ``length`` [m] and lateral installation angle ``angle`` [rad] (seed 004
+    length ``length`` [m] and lateral installation angle ``angle`` [rad] ([Li-yaw]
     A_csx), so its carbody end lies at a longitudinal distance length cos(angle) and a
     lateral distance length sin(angle) from the frame end.  ``layout`` (static) fixes the
-    directions (seed 004 Fig. 2), with the convention that for OI/OO the carbody ends
+    directions ([Li-yaw] Fig. 2), with the convention that for OI/OO the carbody ends
     point toward the carbody centre:
 
     * ``"OI"`` opening inward: mirror-symmetric about the bogie centreline, the pair opens
@@ -238,7 +238,7 @@ class YawDamper(eqx.Module, _Replace):
       bogie's transverse centreline;
     * ``"ASS"`` anti-skew-symmetric: point-symmetric, carbody ends near the transverse centreline.
 
-    The extra lateral force and torque of an inclined damper (seed 004 §6.1, eq. 14) are
+    The extra lateral force and torque of an inclined damper ([Li-yaw] §6.1, eq. 14) are
     not added by hand: they follow from the 3-D geometry of the element.
     """
 
@@ -300,7 +300,7 @@ class VehicleParams(eqx.Module, _Replace):
     centre, front first (e.g. [+1.25, -1.25]; Co-Co [+1.8, 0, -2.0]).
 
     Failure factors (default 1) multiply element strengths, per element, e.g. one of the
-    yaw dampers failed (seed 000 §5.3.2): ``yaw_damper_factor`` shape (n_bogies, 2)
+    yaw dampers failed ([EMU-wear] §5.3.2): ``yaw_damper_factor`` shape (n_bogies, 2)
     [bogie, side (0 left, 1 right)]; ``lateral_damper_factor`` (n_bogies,);
     ``primary_factor`` (n_bogies, n_axles, 2) on the primary stiffnesses.
     ``yaw_damper=None``: no yaw dampers (e.g. Manchester vehicle 1, which has a secondary
@@ -380,9 +380,9 @@ class VehicleParams(eqx.Module, _Replace):
         return self.total_mass * self.gravity / self.n_wheelsets
 
 
-# ---------------------------------------------------------------- design formulas (seed 000)
+# ---------------------------------------------------------------- design formulas ([EMU-wear])
 def series_stiffness(rubber_joint: ArrayLike, mounting_seat: ArrayLike, oil: ArrayLike) -> Array:
-    """Series stiffness of a yaw damper, seed 000 eq. 7 [N/m]:
+    """Series stiffness of a yaw damper, [EMU-wear] eq. 7 [N/m]:
     kncsx = ks kj ko / (2 kj ko + 2 ks ko + kj ks)  (ks rubber joints, kj seat, ko oil).
 
     The factor 2 counts the two rubber joints and two seats of a damper."""
@@ -391,7 +391,7 @@ def series_stiffness(rubber_joint: ArrayLike, mounting_seat: ArrayLike, oil: Arr
 
 
 def joint_stiffness_for_series(series: ArrayLike, rubber_joint: ArrayLike, oil: ArrayLike) -> Array:
-    """Inverse of `series_stiffness` for the mounting-seat stiffness kj [N/m] (seed 000 eq. 8,
+    """Inverse of `series_stiffness` for the mounting-seat stiffness kj [N/m] ([EMU-wear] eq. 8,
     rederived from eq. 7: kj = 2 k ks ko / (ks ko - 2 k ko - k ks); the printed eq. 8 has a
     typo in the first denominator term)."""
     k, ks, ko = map(as_leaf, (series, rubber_joint, oil))
@@ -400,13 +400,13 @@ def joint_stiffness_for_series(series: ArrayLike, rubber_joint: ArrayLike, oil: 
 
 def yaw_lateral_damping_ratio(yaw_damping: ArrayLike, lateral_damping: ArrayLike, n_yaw: int = 2,
                               n_lateral: int = 1) -> Array:
-    """RYL = (2 m csx + n csy)/csy, seed 000 eq. 10 (m yaw dampers and n lateral dampers per bogie)."""
+    """RYL = (2 m csx + n csy)/csy, [EMU-wear] eq. 10 (m yaw dampers and n lateral dampers per bogie)."""
     csx, csy = as_leaf(yaw_damping), as_leaf(lateral_damping)
     return (2 * n_yaw * csx + n_lateral * csy) / csy
 
 
 def yaw_stiffness(primary_kx: ArrayLike, series: ArrayLike) -> Array:
-    """YS = kpx kncsx / (kpx + kncsx), seed 000 eq. 11 [N/m]."""
+    """YS = kpx kncsx / (kpx + kncsx), [EMU-wear] eq. 11 [N/m]."""
     kpx, k = as_leaf(primary_kx), as_leaf(series)
     return kpx * k / (kpx + k)
 

@@ -3,7 +3,7 @@
 Values marked *filled* are documented typical engineering values where the source gives
 none; everything is SI.  Every preset returns a `VehicleParams`; build a model with
 ``VehicleModel(params, contact)``, e.g. with `default_contact(params)` (S1002 wheels on
-UIC60 rails at 1:40, gauge 1435 mm, the seeds' standard pairing).
+UIC60 rails at 1:40, gauge 1435 mm, the papers' standard pairing).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def high_speed_car(*, yaw_layout: str = "OI", yaw_angle_deg: float = 0.0) -> Veh
     Filled: heights — frame CG 0.60 m; primary element at 0.52 m (frame CG - 0.08 m,
     sourced offset); air spring element at 1.04 m (bottom 0.89 m = frame CG + 0.29 m,
     sourced; 0.30 m spring height filled); carbody CG 1.73 m (top of air spring + 0.54 m,
-    sourced); yaw-damper series stiffness 10 MN/m (seed 000 range 5-15 kN/mm), lateral
+    sourced); yaw-damper series stiffness 10 MN/m ([EMU-wear] range 5-15 kN/mm), lateral
     semi-spacing 1.35 m, length 0.55 m, height 0.95 m; lateral damper series stiffness
     6 MN/m at 0.90 m; bump-stop intermediate table points (progressive).
     """
@@ -88,9 +88,9 @@ def manchester_vehicle1() -> VehicleParams:
 
 
 def coco_locomotive(*, clearance: float = 0.5e-3) -> VehicleParams:
-    """Co-Co high-speed locomotive of seed 001 (Table 1).
+    """Co-Co high-speed locomotive of [Loco-hunting] (Table 1).
 
-    Sourced (seed 001): three-axle bogies with wheelbase 1.8 m + 2.0 m, bogie centres
+    Sourced ([Loco-hunting]): three-axle bogies with wheelbase 1.8 m + 2.0 m, bogie centres
     10.07 m apart, r0 = 0.525 m, lateral contact distance 2 x 0.7465 m (the contact
     table's), axle load 17 t (6 axles: 102 t), bogie 21 t, carbody 60 t, axlebox lateral
     clearance 0.5 mm with 5.1 kN/mm beyond it (eq. 7).
@@ -125,9 +125,9 @@ def coco_locomotive(*, clearance: float = 0.5e-3) -> VehicleParams:
 
 
 def bobo_locomotive(layout: str = "OI", *, angle_deg: float = 4.0) -> VehicleParams:
-    """Bo-Bo high-speed locomotive of seed 004 with one of the four yaw-damper layouts.
+    """Bo-Bo high-speed locomotive of [Li-yaw] with one of the four yaw-damper layouts.
 
-    Sourced (seed 004): Bo-Bo, 200 km/h, four layouts OI/OO/SS/ASS, lateral installation
+    Sourced ([Li-yaw]): Bo-Bo, 200 km/h, four layouts OI/OO/SS/ASS, lateral installation
     angle A_csx default 4 deg (range 0-10), design ranges C_sx 200-2000 kN s/m,
     K_nesx 10-50 kN/mm, K_px 10-100 kN/mm, K_py 2-10 kN/mm, C_sy 10-60 kN s/m (defaults
     are mid-range: 1000 kN s/m, 25 kN/mm, 40 kN/mm, 5 kN/mm, 35 kN s/m).
@@ -156,7 +156,7 @@ def bobo_locomotive(layout: str = "OI", *, angle_deg: float = 4.0) -> VehiclePar
 
 def default_contact(params: VehicleParams, *, cant: float = 1 / 40, n: int = 201, y_max: float = 0.012):
     """S1002 wheels on UIC60 rails (inclination ``cant``), gauge 1435 mm, flange back 1360 mm,
-    with the vehicle's wheel radius: the seeds' standard new-wheel pairing."""
+    with the vehicle's wheel radius: the papers' standard new-wheel pairing."""
     from jaxrail.contact import geometry, s1002, uic60
 
     return geometry(s1002(), uic60(), cant=cant, r0=float(params.wheelset.radius), n=n, y_max=y_max)
