@@ -203,3 +203,17 @@ def test_against_salib_on_its_own_sample():
     assert np.all(np.abs(si["S1"] - s) <= si["S1_conf"]) and np.all(np.abs(si["ST"] - st) <= si["ST_conf"])
     # the interval widths agree (SALib: 1.96 × bootstrap standard deviation; here percentiles)
     np.testing.assert_allclose((res.total_ci[1] - res.total_ci[0]) / 2, si["ST_conf"], rtol=0.5)
+
+
+def test_resumable_through_the_population_checkpoint(tmp_path):
+    """``checkpoint=`` stores the chunks of the Saltelli population; a second call loads them
+    (no chunk is written again) and gives the same indices."""
+    kw = dict(key=jax.random.key(6), n_bootstrap=20, chunk_size=64, checkpoint=tmp_path / "sobol")
+    a = sobol_indices(_ishigami, ISH_SPACE, 64, **kw)
+    chunks = sorted((tmp_path / "sobol").glob("chunk_*.npz"))
+    assert len(chunks) == 5                                                  # 64 (d + 2) / 64
+    stamps = [c.stat().st_mtime_ns for c in chunks]
+    b = sobol_indices(_ishigami, ISH_SPACE, 64, **kw)
+    assert [c.stat().st_mtime_ns for c in chunks] == stamps
+    np.testing.assert_array_equal(a.first_order, b.first_order)
+    np.testing.assert_array_equal(a.total_ci, b.total_ci)
