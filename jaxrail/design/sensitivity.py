@@ -242,7 +242,7 @@ def _check_common(n, distribution, sigma, what):
 
 
 def saltelli_design(a: Float[Array, "n d"], b: Float[Array, "n d"]) -> Float[Array, "n*(d+2) d"]:
-    """The Saltelli (2002, 2010) design [A; B; A_B⁽¹⁾; …; A_B⁽ᵈ⁾] of two independent base
+    """The Saltelli et al. (2010) design [A; B; A_B⁽¹⁾; …; A_B⁽ᵈ⁾] of two independent base
     samples A and B: A_B⁽ⁱ⁾ is A with its column i taken from B.  Rows k·n … (k+1)·n − 1 of
     the result are A (k = 0), B (k = 1) and A_B⁽ᵏ⁻¹⁾ (k ≥ 2)."""
     a, b = jnp.asarray(a), jnp.asarray(b)
@@ -326,7 +326,7 @@ class SobolResult(eqx.Module):
         mean, variance: of the output over A and B (the valid rows).
         n: base sample size N; evaluations: N (d + 2).
         failed: (N,) True for the rows j whose output at A, B or some A_B⁽ⁱ⁾ was not finite
-            (for any output); those rows are left out of every estimate.
+            (in any output); a row is left out of the estimates of each output it failed in.
         n_valid: valid rows per output (shape of the output).
         confidence: level of the intervals; sampling, distribution: how the sample was drawn.
     """
@@ -496,8 +496,8 @@ class DGSMResult(eqx.Module):
             inputs on [0, 1] and Sᵢᵀ ≤ σ² νᵢ / D for normal inputs (the Poincaré constants).
         mean, variance: of the output over the sample (D = variance, the same sample).
         n: sample size (= evaluations of the value and the gradient).
-        failed: (n,) True for designs whose output or gradient was not finite (any output);
-            they are left out of every estimate (per output).
+        failed: (n,) True for designs whose output or gradient was not finite (in any
+            output); a design is left out of the estimates of each output it failed in.
         n_valid: valid designs per output.
         sampling, distribution, sigma: how the sample was drawn.
     """
