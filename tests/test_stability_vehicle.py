@@ -39,6 +39,11 @@ def car(lam):
 # persistent cache (tests/conftest.py) instead of compiling three different lambdas.
 def CS(m):
     return st.critical_speed(m, bracket=BRACKET)
+
+
+# Central differences step zero-valued leaves to negative values (e.g. a zero damping), which
+# the concrete-input checks of `critical_speed` refuse; under jit they are traced, not checked.
+CS_FD = eqx.filter_jit(CS)
 LIN = eqx.filter_jit(lambda m, v: st.linearize(m, v))
 
 
@@ -134,7 +139,7 @@ def test_gradient_every_parameter_leaf_vs_central_fd():
                 new = [jnp.asarray(xa + e, x.dtype) if j == i else l for j, l in enumerate(leaves)]
                 return jax.tree_util.tree_unflatten(treedef, new)
 
-            fd = (float(CS(bump(h)).speed) - float(CS(bump(-h)).speed)) / (2 * h)
+            fd = (float(CS_FD(bump(h)).speed) - float(CS_FD(bump(-h)).speed)) / (2 * h)
             gk = float(ga.flat[k])
             atol = 1e-9 * v0 / h
             err = abs(gk - fd)
@@ -150,6 +155,6 @@ def test_gradient_every_parameter_leaf_vs_central_fd():
         jax.tree_util.tree_leaves(g.contact, is_leaf=lambda x: x is None), jax.tree_util.tree_leaves(dtab))
         if a is not None and eqx.is_inexact_array(b))
     h = 1e-5 * 0.18
-    fd = (float(CS(car(0.18 + h)).speed) - float(CS(car(0.18 - h)).speed)) / (2 * h)
+    fd = (float(CS_FD(car(0.18 + h)).speed) - float(CS_FD(car(0.18 - h)).speed)) / (2 * h)
     assert abs(dv_dlam - fd) <= 1e-4 * abs(fd), (dv_dlam, fd)
     assert dv_dlam < 0                       # higher conicity, lower critical speed
