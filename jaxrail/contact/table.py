@@ -35,6 +35,15 @@ Sign conventions (see docs/conventions.md and docs/contact_geometry.md):
   curvatures at the contact, **positive when the surface is convex toward the
   other body** (concave hollow-worn treads and flange roots are negative), as
   the Hertz ellipse needs.
+
+Tabulated contact patch (optional ``patch``, a `ContactPatch`): per lateral shift and wheel,
+the contact-ellipse semi-axes a (rolling direction) and b (lateral) [m] at the static
+normal load N0 [N], Kalker's coefficients C11, C22, C23, C33 [-] and the static normal
+penetration q0 [m], as other tools tabulate them (e.g. the RSGEO tables read by
+`jaxrail.contact.load_rsgeo`).  When a table carries a patch, `jaxrail.VehicleModel` takes
+a and b from it, scaled by (N/N0)^(1/3) (Hertz: the semi-axes grow with the cube root of the
+load at fixed curvatures), and the creep coefficients from it, instead of computing the
+Hertz ellipse from the curvatures and Kalker's coefficients from a/b in every evaluation.
 """
 
 from __future__ import annotations
@@ -55,6 +64,95 @@ INTERPOLATED_FIELDS = (
     "y_contact_left", "y_contact_right", "curvature_wheel_left", "curvature_wheel_right",
     "curvature_rail_left", "curvature_rail_right",
 )
+
+
+#: Fields of a tabulated contact patch (`ContactPatch`), left and right wheel.
+PATCH_FIELDS = tuple(f"{q}_{side}" for q in ("a", "b", "c11", "c22", "c23", "c33", "normal_load", "penetration")
+                     for side in ("left", "right"))
+
+
+class PatchPoint(NamedTuple):
+    """Tabulated contact-patch quantities at one lateral shift (or a batch); see `ContactPatch`."""
+
+    a_left: Array
+    a_right: Array
+    b_left: Array
+    b_right: Array
+    c11_left: Array
+    c11_right: Array
+    c22_left: Array
+    c22_right: Array
+    c23_left: Array
+    c23_right: Array
+    c33_left: Array
+    c33_right: Array
+    normal_load_left: Array
+    normal_load_right: Array
+    penetration_left: Array
+    penetration_right: Array
+
+
+class ContactPatch(eqx.Module):
+    """Contact-patch data tabulated on the y grid of a `ContactTable` (its ``patch``).
+
+    Per wheel (``_left``/``_right``), shape (n,) or (..., n) for a batch:
+
+    * ``a``, ``b`` [m]: semi-axes of the contact ellipse along the rolling direction and
+      across it, at the static normal load ``normal_load``;
+    * ``c11``, ``c22``, ``c23``, ``c33`` [-]: Kalker's linear creep coefficients
+      (f11 = G a b C11, f22 = G a b C22, f23 = G (ab)^1.5 C23, f33 = G (ab)^2 C33);
+    * ``normal_load`` N0 [N]: the static normal load the semi-axes belong to;
+    * ``penetration`` q0 [m]: the static normal approach of wheel and rail at N0.
+
+    Interpolated like the table's own fields (natural cubic splines, stepping across the
+    table's jump intervals); ``spline_m`` holds the one-sided second derivatives.
+    """
+
+    a_left: Float[Array, " n"]
+    a_right: Float[Array, " n"]
+    b_left: Float[Array, " n"]
+    b_right: Float[Array, " n"]
+    c11_left: Float[Array, " n"]
+    c11_right: Float[Array, " n"]
+    c22_left: Float[Array, " n"]
+    c22_right: Float[Array, " n"]
+    c23_left: Float[Array, " n"]
+    c23_right: Float[Array, " n"]
+    c33_left: Float[Array, " n"]
+    c33_right: Float[Array, " n"]
+    normal_load_left: Float[Array, " n"]
+    normal_load_right: Float[Array, " n"]
+    penetration_left: Float[Array, " n"]
+    penetration_right: Float[Array, " n"]
+    spline_m: Float[Array, "k 2 n"]
+
+    @classmethod
+    def build(cls, y: Array, steps: Array, **fields: ArrayLike) -> "ContactPatch":
+        """A patch on grid ``y`` from the `PATCH_FIELDS` arrays; ``steps`` (n - 1,) marks the
+        jump intervals of the table.  ``ValueError`` naming the field for a missing, non-finite
+        or out-of-range array (a, b, normal_load, penetration must be > 0; c11, c22 >= 0)."""
+        missing = [f for f in PATCH_FIELDS if f not in fields]
+        extra = [f for f in fields if f not in PATCH_FIELDS]
+        if missing or extra:
+            raise ValueError(f"ContactPatch: missing fields {missing}, unknown fields {extra}")
+        arr = {k: jnp.broadcast_to(jnp.asarray(fields[k], dtype=y.dtype), y.shape) for k in PATCH_FIELDS}
+        for k, v in arr.items():
+            if not _concrete(v):
+                continue
+            vn = np.asarray(v)
+            if not np.all(np.isfinite(vn)):
+                raise ValueError(f"ContactPatch.{k} contains non-finite values")
+            positive = k.startswith(("a_", "b_", "normal_load", "penetration"))
+            if positive and not np.all(vn > 0):
+                raise ValueError(f"ContactPatch.{k} must be > 0, got min {vn.min():.6g}")
+            if k.startswith(("c11", "c22")) and not np.all(vn >= 0):
+                raise ValueError(f"ContactPatch.{k} must be >= 0, got min {vn.min():.6g}")
+        m = _second_derivatives(y, jnp.stack([arr[k] for k in PATCH_FIELDS]), steps)
+        return cls(**arr, spline_m=m)
+
+    def values(self) -> Array:
+        """The fields stacked, shape (k, n) (or (..., k, n)), in `PATCH_FIELDS` order."""
+        return jnp.stack([getattr(self, k) for k in PATCH_FIELDS], axis=-2)
 
 
 class ContactPoint(NamedTuple):
@@ -123,6 +221,7 @@ class ContactTable(eqx.Module):
     r0_right: Float[Array, ""]
     spline_m: Float[Array, "k 2 n"]
     name: str = eqx.field(static=True, default="contact table")
+    patch: ContactPatch | None = None
 
     def __check_init__(self):
         if not _concrete(self.y) or self.y.ndim != 1:
@@ -136,10 +235,12 @@ class ContactTable(eqx.Module):
     # ----------------------------------------------------------------- build
     @classmethod
     def from_arrays(cls, y: ArrayLike, *, name: str = "contact table", r0_left: ArrayLike = 0.46,
-                    r0_right: ArrayLike | None = None, **fields: ArrayLike) -> "ContactTable":
+                    r0_right: ArrayLike | None = None, patch: dict | None = None,
+                    **fields: ArrayLike) -> "ContactTable":
         """Build a table from arrays on a uniform y grid; missing diagnostics default to False/inf.
 
-        Required keyword arrays: every name in `INTERPOLATED_FIELDS`.
+        Required keyword arrays: every name in `INTERPOLATED_FIELDS`.  ``patch``: optional
+        dict of the `PATCH_FIELDS` arrays (tabulated contact patch, see `ContactPatch`).
         """
         y = jnp.asarray(y, dtype=jnp.result_type(float))
         yn = np.asarray(y) if _concrete(y) else None
@@ -161,6 +262,7 @@ class ContactTable(eqx.Module):
         m = _second_derivatives(y, stacked, (jump_left | jump_right)[..., :-1])
         r0_left = jnp.asarray(r0_left, dtype=y.dtype)
         r0_right = r0_left if r0_right is None else jnp.asarray(r0_right, dtype=y.dtype)
+        patch_mod = None if patch is None else ContactPatch.build(y, (jump_left | jump_right)[..., :-1], **patch)
         return cls(
             y=y, **{k: arr[k] for k in INTERPOLATED_FIELDS},
             gap2_left=arr.get("gap2_left", jnp.full(y.shape, jnp.inf, y.dtype)),
@@ -169,7 +271,7 @@ class ContactTable(eqx.Module):
             two_point_right=jnp.asarray(fields.get("two_point_right", false), bool),
             jump_left=jump_left, jump_right=jump_right,
             converged=jnp.asarray(fields.get("converged", jnp.ones(y.shape, bool)), bool),
-            r0_left=r0_left, r0_right=r0_right, spline_m=m, name=name,
+            r0_left=r0_left, r0_right=r0_right, spline_m=m, name=name, patch=patch_mod,
         )
 
     @classmethod
@@ -289,6 +391,19 @@ class ContactTable(eqx.Module):
         values = jnp.stack([getattr(self, k) for k in INTERPOLATED_FIELDS])  # (k, n)
         out = _evaluate_uniform(self.y, values, self.spline_m, yq)
         return ContactPoint(*out)
+
+    @property
+    def has_patch(self) -> bool:
+        """True when the table carries tabulated contact-patch data (`ContactPatch`)."""
+        return self.patch is not None
+
+    def patch_at(self, y: ArrayLike) -> PatchPoint:
+        """Tabulated contact-patch quantities at lateral shift(s) ``y`` [m] (same splines as
+        `at`); ``ValueError`` when the table has no patch."""
+        if self.patch is None:
+            raise ValueError(f"ContactTable {self.name!r} has no tabulated contact patch (patch=None)")
+        yq = jnp.asarray(y, dtype=self.y.dtype)
+        return PatchPoint(*_evaluate_uniform(self.y, self.patch.values(), self.patch.spline_m, yq))
 
     def __call__(self, y: ArrayLike) -> ContactPoint:
         return self.at(y)
