@@ -41,7 +41,7 @@ from jaxrail._smooth import softplus
 from jaxrail.contact.creep import CreepLaw, Polach
 from jaxrail.contact.hertz import hertz_ellipse
 from jaxrail._validate import validate
-from jaxrail.contact.table import (INTERPOLATED_FIELDS, ContactPoint, ContactTable, _evaluate_uniform,
+from jaxrail.contact.table import (INTERPOLATED_FIELDS, ContactPoint, ContactTable, PatchPoint, _evaluate_uniform,
                                    check_table_converged)
 from jaxrail.vehicle.elements import (bilinear_damper_force, bilinear_damper_velocity, dead_band,
                                       dead_band_potential, progressive_stop_force, progressive_stop_potential,
@@ -113,6 +113,13 @@ class VehicleModel(eqx.Module):
         gauge_irregularity: evaluate left/right contact at y_rel -+ gauge/2 (two table
             look-ups per wheelset) so gauge irregularities act.
         hertz_method: ``"fast"`` (default, smooth fit, 6e-6 relative) or ``"exact"``.
+        spin_moment: apply the creep law's spin moment Mz to the wheelsets (default True;
+            False reproduces codes that leave it out, e.g. DYTSI, MODEL.md §4.5).
+
+    Contact patch: when the table carries a `jaxrail.contact.ContactPatch` (e.g.
+    `jaxrail.contact.load_rsgeo`), the semi-axes are the tabulated ones scaled by
+    (N/N0)^(1/3) and the creep coefficients the tabulated C11, C22, C23, C33; otherwise the
+    Hertz ellipse from the table's curvatures and Kalker's coefficients from a/b.
 
     State: ``x = [q, q_dot, internal]`` (`layout`, `state_names`); internal states are the
     Maxwell damper forces in kN (yaw dampers per bogie and side, then lateral dampers),
@@ -128,10 +135,12 @@ class VehicleModel(eqx.Module):
     gauge_irregularity: bool = eqx.field(static=True, default=False)
     per_wheelset_tables: bool = eqx.field(static=True, default=False)
     hertz_method: str = eqx.field(static=True, default="fast")
+    spin_moment: bool = eqx.field(static=True, default=True)
 
     def __init__(self, params: VehicleParams, contact: ContactTable | Sequence[ContactTable],
                  creep: CreepLaw | None = None, *, config: str = "full", speed_state: bool = False,
-                 gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2):
+                 gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2,
+                 spin_moment: bool = True):
         if not isinstance(params, VehicleParams):
             raise TypeError(f"VehicleModel.params must be VehicleParams, got {type(params).__name__}")
         if config not in CONFIGS:
@@ -160,6 +169,7 @@ class VehicleModel(eqx.Module):
         self.speed_state = bool(speed_state)
         self.gauge_irregularity = bool(gauge_irregularity)
         self.hertz_method = hertz_method
+        self.spin_moment = bool(spin_moment)
         self.floor_height = jnp.asarray(floor_height, dtype=jnp.result_type(float))
 
     def validate(self) -> "VehicleModel":
@@ -195,7 +205,9 @@ class VehicleModel(eqx.Module):
 
     @property
     def n_yaw_dampers(self) -> int:
-        return 0 if self.params.yaw_damper is None else 2 * self.n_bogies
+        """Internal force states of the yaw dampers: 2 per bogie for Maxwell elements, else 0."""
+        yd = self.params.yaw_damper
+        return 0 if yd is None or not yd.maxwell else 2 * self.n_bogies
 
     @property
     def n_lateral_maxwell(self) -> int:
@@ -203,7 +215,7 @@ class VehicleModel(eqx.Module):
 
     def _internal(self) -> list[tuple[str, str]]:
         out = []
-        for j in range(self.n_bogies if self.params.yaw_damper is not None else 0):
+        for j in range(self.n_yaw_dampers // 2):
             out += [(f"yaw_damper{j}{side}", "force_kN") for side in ("L", "R")]
         for j in range(self.n_lateral_maxwell):
             out.append((f"lateral_damper{j}", "force_kN"))
@@ -306,6 +318,35 @@ class VehicleModel(eqx.Module):
             r0r = jnp.broadcast_to(tab.r0_right, y_left.shape)
         return cl, cr, r0l, r0r
 
+    def _patch_at(self, y_left: Array, y_right: Array, values: Array) -> tuple[PatchPoint, PatchPoint]:
+        """Tabulated contact patch of every wheelset (left fields at y_left, right at y_right)."""
+        tab = self.contact
+        at = lambda yg, v, m, y: PatchPoint(*_evaluate_uniform(yg, v, m, jnp.asarray(y, yg.dtype)))  # noqa: E731
+        if self.per_wheelset_tables:
+            pl = jax.vmap(at)(tab.y, values, tab.patch.spline_m, y_left)
+            pr = pl if y_right is y_left else jax.vmap(at)(tab.y, values, tab.patch.spline_m, y_right)
+        else:
+            pl = at(tab.y, values, tab.patch.spline_m, y_left)
+            pr = pl if y_right is y_left else at(tab.y, values, tab.patch.spline_m, y_right)
+        return pl, pr
+
+    def _patch(self, N: Array, r: Array, curv_w: Array, curv_r: Array, aux, geo):
+        """Semi-axes a, b [m] (n_wheelsets, 2) and the Kalker coefficients (or None).
+
+        From the table's `ContactPatch` when it has one: the tabulated semi-axes scaled by
+        (N/N0)^(1/3) and the tabulated C11, C22, C23, C33; otherwise the Hertz ellipse from
+        the curvatures (Kalker's coefficients then follow from a/b in the creep law)."""
+        cs = self.params.contact
+        if self.contact.patch is None:
+            hz = hertz_ellipse(N, wheel_radius=r, wheel_curvature=curv_w, rail_curvature=curv_r, E=cs.young,
+                               nu=cs.poisson, method=self.hertz_method)
+            return hz.a, hz.b, None
+        pl, pr = self._patch_at(aux["y_left"], aux["y_right"], geo["patch_values"])
+        two = lambda q: jnp.stack([getattr(pl, f"{q}_left"), getattr(pr, f"{q}_right")], axis=1)  # noqa: E731
+        scale = jnp.cbrt(N / two("normal_load"))
+        kalker = tuple(two(q) for q in ("c11", "c22", "c23", "c33"))
+        return two("a") * scale, two("b") * scale, kalker
+
     def _table_height_at_centre(self) -> Array:
         """Axle height z_table(0) of each wheelset's table: the nominal (zero) height."""
         tab = self.contact
@@ -354,7 +395,7 @@ class VehicleModel(eqx.Module):
             z_tab, roll_tab = cl.z, cl.roll
         z_tab = z_tab - geo["z0_table"]
         P = P.at[:nw, 2].set(trw["level"] + y_rel * trw["roll"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
-        aux = dict(y_rel=y_rel, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
+        aux = dict(y_rel=y_rel, y_left=yl, y_right=yr, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
         return P, aux
 
     # ================================================================ elements
@@ -474,6 +515,8 @@ class VehicleModel(eqx.Module):
         geo["z0_table"] = self._table_height_at_centre()
         tab = self.contact
         geo["table_values"] = jnp.stack([getattr(tab, k) for k in INTERPOLATED_FIELDS], axis=-2)
+        if tab.patch is not None:
+            geo["patch_values"] = tab.patch.values()
         return geo
 
     def _geometry(self):
@@ -516,7 +559,12 @@ class VehicleModel(eqx.Module):
         rates = []
         n_yd = self.n_yaw_dampers
         f_yaw = None
-        if p.yaw_damper is not None:
+        if p.yaw_damper is not None and not p.yaw_damper.maxwell:    # Kelvin: spring + damper
+            yd = p.yaw_damper.damper
+            F = p.yaw_damper.stiffness * d["yaw"] + bilinear_damper_force(
+                dd["yaw"], yd.damping, yd.unloaded_damping, yd.unload_velocity, sm.damper_velocity)
+            f_yaw = p.yaw_damper_factor.reshape(-1) * F
+        elif p.yaw_damper is not None:
             yd = p.yaw_damper.damper
             F = internal[:n_yd] * _KN
             v_dash = bilinear_damper_velocity(F, yd.damping, yd.unloaded_damping, yd.unload_velocity,
@@ -540,7 +588,7 @@ class VehicleModel(eqx.Module):
         return forces, rate
 
     # ================================================================ wheel/rail
-    def _wheel_rail(self, P, Pdot, W_nc, aux, V, dz_dy, dphi_dy, f_flange_sides):
+    def _wheel_rail(self, P, Pdot, W_nc, aux, V, dz_dy, dphi_dy, f_flange_sides, geo):
         """Contact forces on the wheelsets: pose-space wrench (nw, 6) and WheelRailState.
 
         ``f_flange_sides`` = (left, right) magnitudes [N] of the flange safety spring (already
@@ -584,10 +632,10 @@ class VehicleModel(eqx.Module):
         # Hertz ellipse and creep law
         curv_w = jnp.stack([cl.curvature_wheel_left, cr.curvature_wheel_right], axis=1)
         curv_r = jnp.stack([cl.curvature_rail_left, cr.curvature_rail_right], axis=1)
-        hz = hertz_ellipse(N, wheel_radius=r, wheel_curvature=curv_w, rail_curvature=curv_r, E=cs.young,
-                           nu=cs.poisson, method=self.hertz_method)
-        cf = self.creep(creepages=(xi, eta, spin), normal_load=N, a=hz.a, b=hz.b, G=cs.shear_modulus,
-                        nu=cs.poisson, speed=V)
+        a_c, b_c, kalker = self._patch(N, r, curv_w, curv_r, aux, geo)
+        cf = self.creep(creepages=(xi, eta, spin), normal_load=N, a=a_c, b=b_c, G=cs.shear_modulus,
+                        nu=cs.poisson, speed=V, kalker=kalker)
+        Mz = cf.Mz if self.spin_moment else jnp.zeros_like(cf.Mz)
         # wrench on the wheelset about its centre (track frame)
         ty = jnp.cos(delta)
         tz = -sgn * jnp.sin(delta)          # t_L = (0, cos, sin), t_R = (0, cos, -sin)
@@ -597,8 +645,8 @@ class VehicleModel(eqx.Module):
         Fz_w = cf.Fy * tz
         rho_y, rho_z = arm, -r
         Mx_w = rho_y * Fz_w - rho_z * Fy_w
-        My_w = rho_z * Fx_w + cf.Mz * ny
-        Mz_w = -rho_y * Fx_w + cf.Mz * nz
+        My_w = rho_z * Fx_w + Mz * ny
+        Mz_w = -rho_y * Fx_w + Mz * nz
         wrench = jnp.stack([Fx_w.sum(1), Fy_w.sum(1), Fz_w.sum(1), Mx_w.sum(1), My_w.sum(1), Mz_w.sum(1)], axis=1)
         # gyroscopic moments of the spinning wheelset (workless)
         wrench = wrench.at[:, 3].add(M_gyro_x).at[:, 5].add(-p.wheelset.spin_inertia * Omega * roll_rate)
@@ -618,11 +666,11 @@ class VehicleModel(eqx.Module):
         # report Y in the (rolled) rail plane, as measured: Y = Y_h cos(phi_t) + Q sin(phi_t)
         phi_t = trw["roll"][:, None]
         Y = Y_h * jnp.cos(phi_t) + Qpos * jnp.sin(phi_t)
-        wr = WheelRailState(Q=Q, Y=Y, N=N, xi=xi, eta=eta, spin=spin, Fx=cf.Fx, Fy=cf.Fy, Mz=cf.Mz,
+        wr = WheelRailState(Q=Q, Y=Y, N=N, xi=xi, eta=eta, spin=spin, Fx=cf.Fx, Fy=cf.Fy, Mz=Mz,
                             contact_angle=delta,
                             wheel_contact=jnp.stack([cl.wheel_contact_left, cr.wheel_contact_right], axis=1),
                             rail_contact=jnp.stack([cl.rail_contact_left, cr.rail_contact_right], axis=1),
-                            a=hz.a, b=hz.b, wear_number=cf.wear_number, y_rel=y_rel)
+                            a=a_c, b=b_c, wear_number=cf.wear_number, y_rel=y_rel)
         return wrench, wr
 
     # ================================================================ rhs
@@ -671,7 +719,8 @@ class VehicleModel(eqx.Module):
         # constraint slopes dz/dy, dphi/dy of every wheelset (each pose depends on its own y)
         e_y = jnp.zeros_like(q).at[self.layout.select(body_kind="wheelset", dof="y", kind="position")].set(1.0)
         slopes = pose_jvp(e_y, jnp.zeros_like(s))
-        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3], f_flange_sides)
+        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3], f_flange_sides,
+                                      geo)
         W = W_nc.at[:nw].add(wrench)
         # map pose-space forces to the coordinates (constraint included)
         (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, jnp.zeros_like(s)), q)(W)
@@ -775,7 +824,9 @@ class VehicleModel(eqx.Module):
         cs = p.contact
         e += jnp.sum(cs.flange_stiffness * dead_band_potential(aux["y_rel"], cs.flange_clearance, sm.clearance))
         n_yd = self.n_yaw_dampers
-        if p.yaw_damper is not None:
+        if p.yaw_damper is not None and not p.yaw_damper.maxwell:
+            e += jnp.sum(p.yaw_damper_factor.reshape(-1) * 0.5 * p.yaw_damper.stiffness * d["yaw"] ** 2)
+        elif p.yaw_damper is not None:
             F = internal[:n_yd] * _KN
             e += jnp.sum(p.yaw_damper_factor.reshape(-1) * 0.5 * F ** 2 / p.yaw_damper.damper.series_stiffness)
         if se.lateral_damper_maxwell:
