@@ -196,7 +196,8 @@ class BumpStop(eqx.Module, _Replace):
 class SecondarySuspension(eqx.Module, _Replace):
     """Secondary suspension per bogie: two air springs at y = +-``semi_spacing``.
 
-    kx, ky, kz [N/m] per air spring; ``vertical_damper`` (one per side, bilinear);
+    kx, ky, kz [N/m] per air spring (kx may be 0 where yaw elements carry the longitudinal
+    stiffness); ``vertical_damper`` (one per side, bilinear);
     ``lateral_damper`` (one per bogie at the centre, Maxwell); ``bending_stiffness``
     [N m/rad] yaw stiffness between frame and carbody (per bogie);
     ``antiroll_stiffness`` [N m/rad] anti-roll bar (per bogie); ``bump_stop``; ``height``
@@ -216,8 +217,8 @@ class SecondarySuspension(eqx.Module, _Replace):
     lateral_damper_maxwell: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
-        _check_fields(self, positive=("kx", "ky", "kz", "semi_spacing", "height"),
-                      nonnegative=("bending_stiffness", "antiroll_stiffness"))
+        _check_fields(self, positive=("ky", "kz", "semi_spacing", "height"),
+                      nonnegative=("kx", "bending_stiffness", "antiroll_stiffness"))
 
 
 class YawDamper(eqx.Module, _Replace):
@@ -240,6 +241,13 @@ class YawDamper(eqx.Module, _Replace):
 
     The extra lateral force and torque of an inclined damper (seed 004 §6.1, eq. 14) are
     not added by hand: they follow from the 3-D geometry of the element.
+
+    ``maxwell`` (static, default True): the damper in series with
+    ``damper.series_stiffness`` (one internal force state per damper).  ``maxwell=False``
+    makes the element a plain Kelvin element, no internal state: the damper force plus a
+    parallel spring ``stiffness`` [N/m] on the element's length change (e.g. the
+    longitudinal secondary springs and dampers of the DYTSI car, MODEL.md §3.1).
+    ``stiffness`` must be 0 for a Maxwell element.
     """
 
     damper: Damper
@@ -248,11 +256,17 @@ class YawDamper(eqx.Module, _Replace):
     angle: Float[Array, ""] = _leaf()
     frame_offset: Float[Array, ""] = eqx.field(converter=as_leaf, default=0.0)
     layout: str = eqx.field(static=True, default="OI")
+    stiffness: Float[Array, ""] = eqx.field(converter=as_leaf, default=0.0)
+    maxwell: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
         if self.layout not in YAW_DAMPER_LAYOUTS:
             raise ValueError(f"YawDamper.layout must be one of {YAW_DAMPER_LAYOUTS}, got {self.layout!r}")
-        _check_fields(self, positive=("semi_spacing", "length"), angle=(-0.5, 0.5))
+        _check_fields(self, positive=("semi_spacing", "length"), nonnegative=("stiffness",), angle=(-0.5, 0.5))
+        k = concrete(self.stiffness)
+        if self.maxwell and k is not None and np.any(k != 0):
+            raise ValueError("YawDamper.stiffness must be 0 for a Maxwell element (maxwell=True); "
+                             "a parallel spring needs maxwell=False")
 
 
 class ContactSettings(eqx.Module, _Replace):
