@@ -1,0 +1,242 @@
+"""The DYTSI Cooperrider car and its RSGEO contact table (issue 21).
+
+References: shared/data/peer-dytsi/MODEL.md (the peer's parameters and equations) and its
+README (values read from RSGEO_1o40.dat).  One model is built and compiled per module."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxrail as jr
+from jaxrail.contact import load_rsgeo
+from reference_data import shared_data
+
+N_SYM = 3401          # rows -17.00 ... +17.00 mm; the +17.01 mm row has no mirror node
+I0 = 1700             # the y = 0 row
+
+
+@pytest.fixture(scope="module")
+def rsgeo_path():
+    return shared_data() / "peer-dytsi" / "RSGEO_1o40.dat"
+
+
+@pytest.fixture(scope="module")
+def raw(rsgeo_path):
+    return np.loadtxt(rsgeo_path, skiprows=2)
+
+
+@pytest.fixture(scope="module")
+def table(rsgeo_path):
+    return load_rsgeo(rsgeo_path)
+
+
+@pytest.fixture(scope="module")
+def car(table):
+    model = jr.vehicles.dytsi_cooperrider(table)
+    args = model.inputs(50.0)
+    evaluate = jax.jit(lambda x: (model.rhs(0.0, x, args), model.wheel_rail(0.0, x, args)))
+    jacobian = jax.jit(jax.jacfwd(lambda x: model.rhs(0.0, x, args)))
+    return model, args, evaluate, jacobian
+
+
+# ------------------------------------------------------------------ load_rsgeo
+def test_rsgeo_columns_reproduced_at_nodes(table, raw):
+    d = raw[:N_SYM]
+    assert raw.shape == (3402, 13) and table.n == N_SYM
+    left = dict(y=0, r_left=6, contact_angle_left=2)
+    for field, j in left.items():
+        assert np.array_equal(np.asarray(getattr(table, field)), d[:, j]), field
+    assert np.array_equal(np.asarray(table.r_right), d[::-1, 6])
+    assert np.array_equal(np.asarray(table.contact_angle_right), d[::-1, 2])
+    np.testing.assert_array_equal(np.asarray(table.y_contact_left), d[:, 0] + d[:, 5])
+    np.testing.assert_array_equal(np.asarray(table.y_contact_right), d[:, 0] - d[::-1, 5])
+    patch = dict(normal_load=1, a=3, b=4, c11=7, c22=8, c23=9, penetration=11)
+    for q, j in patch.items():
+        assert np.array_equal(np.asarray(getattr(table.patch, f"{q}_left")), d[:, j]), q
+        assert np.array_equal(np.asarray(getattr(table.patch, f"{q}_right")), d[::-1, j]), q
+    assert float(table.r0_left) == float(table.r0_right) == d[I0, 6] == 0.4248829
+    # the splines pass through the nodes (to rounding of the node position)
+    nodes = d[[10, 900, I0, 2584, 3000], 0]
+    np.testing.assert_allclose(np.asarray(table.at(nodes).r_left), d[[10, 900, I0, 2584, 3000], 6], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(table.patch_at(nodes).c22_left), d[[10, 900, I0, 2584, 3000], 8],
+                               rtol=1e-11)
+    # README values at y = 0
+    p0 = table.patch_at(0.0)
+    np.testing.assert_allclose([float(p0.a_left), float(p0.b_left), float(p0.c11_left), float(p0.c22_left),
+                                float(p0.c23_left), float(p0.normal_load_left)],
+                               [5.952e-3, 6.653e-3, 4.1246, 3.5631, 1.3703, 66661.0], rtol=1e-4)
+
+
+def test_rsgeo_rolling_radius_difference(table):
+    """(r(y) - r(-y))/(2y) as the data README lists it (tolerance: half the last digit)."""
+    listed = {1: (0.0275, 5e-5), 2: (0.0354, 5e-5), 3: (0.057, 5e-4), 4: (0.086, 5e-4), 5: (0.092, 5e-4),
+              6: (0.095, 5e-4), 7: (0.103, 5e-4), 8: (0.249, 5e-4)}
+    for mm, (value, tol) in listed.items():
+        y = mm * 1e-3
+        assert abs(float(table.delta_r_at(y)) / (2 * y) - value) <= tol, mm
+    # the contact angle jumps from 0.99 to 1.10 rad between 8.84 and 8.85 mm (README)
+    np.testing.assert_allclose(np.asarray(table.at(jnp.array([8.84e-3, 8.85e-3])).contact_angle_left),
+                               [0.99124761, 1.0961358], rtol=1e-9)
+
+
+def test_rsgeo_constraint_roll_and_height(table, raw):
+    """roll(y), z(y) integrate the no-penetration conditions: their increments between nodes
+    are the trapezoidal rule of the closed-form slopes from the file's contact angles, radii
+    and contact positions (left at y, right at -y)."""
+    d = raw[:N_SYM]
+    t_l, t_r = np.tan(d[:, 2]), np.tan(d[::-1, 2])
+    aw_l, aw_r, r_l, r_r = d[:, 5], d[::-1, 5], d[:, 6], d[::-1, 6]
+    droll = (t_l + t_r) / (aw_l + aw_r - t_l * r_l - t_r * r_r)
+    dz = t_l - droll * (aw_l - t_l * r_l)
+    dy = np.diff(d[:, 0])
+    np.testing.assert_allclose(np.diff(np.asarray(table.roll)) / dy, (droll[1:] + droll[:-1]) / 2, rtol=1e-9)
+    np.testing.assert_allclose(np.diff(np.asarray(table.z)) / dy, (dz[1:] + dz[:-1]) / 2, rtol=1e-8, atol=1e-12)
+    assert float(table.roll[I0]) == 0.0 and float(table.z[I0]) == 0.0
+    # symmetric pair: roll odd, height even in y
+    np.testing.assert_allclose(np.asarray(table.roll), -np.asarray(table.roll)[::-1], atol=1e-15)
+    np.testing.assert_allclose(np.asarray(table.z), np.asarray(table.z)[::-1], atol=1e-15)
+
+
+def _write(tmp_path, lines):
+    p = tmp_path / "bad.dat"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+@pytest.mark.parametrize("case, match", [
+    ("columns", r"line 5: 12 columns, expected 13"),
+    ("decreasing", r"line 6, column 1 \('rh\(51\)'\): y = .* does not increase"),
+    ("uneven", r"line 7, column 1 \('rh\(51\)'\): non-uniform y grid"),
+    ("nan", r"line 4, column 3 \('DATAN\(TANDJA\(1,1\)\)'\): nan is not finite"),
+    ("text", r"line 8, column 4 \('a\(1,1\)'\): cannot read 'abc'"),
+    ("negative", r"line 9, column 5 \('b\(1,1\)'\): b must be > 0"),
+    ("header", r"an RSGEO table starts with a line '#'"),
+])
+def test_rsgeo_malformed_files(tmp_path, rsgeo_path, case, match):
+    lines = rsgeo_path.read_text().splitlines()[:2 + 12]     # '#', header, rows on lines 3..14
+    rows = [ln.split() for ln in lines[2:]]
+    if case == "columns":
+        rows[2] = rows[2][:-1]
+    elif case == "decreasing":
+        rows[3][0] = rows[2][0]
+    elif case == "uneven":
+        rows[4][0] = f"{float(rows[4][0]) + 3e-6:.10e}"
+    elif case == "nan":
+        rows[1][2] = "nan"
+    elif case == "text":
+        rows[5][3] = "abc"
+    elif case == "negative":
+        rows[6][4] = "-1e-3"
+    body = [" ".join(r) for r in rows]
+    head = lines[:2] if case != "header" else lines[1:2]
+    with pytest.raises(ValueError, match=match):
+        load_rsgeo(_write(tmp_path, head + body))
+
+
+# ------------------------------------------------------------------ the car
+def test_centred_car_static_equilibrium_and_wheel_loads(car, table):
+    model, args, evaluate, _ = car
+    assert model.n_states == 46 and model.layout.n_internal == 0     # Kelvin elements: no internal states
+    x0 = model.equilibrium_state(args)
+    xdot, wr = evaluate(x0)
+    assert float(jnp.max(jnp.abs(xdot))) < 1e-8                             # measured 3e-12
+    p = model.params
+    # MODEL.md §3: primary preload (Mc + 2 Mb) g / 8 = 61.59 kN; wheel load = weight / 8
+    weight = (44388.0 + 2 * 2918.9 + 4 * 1022.0) * 9.81
+    np.testing.assert_allclose(np.asarray(wr.Q), weight / 8, rtol=1e-12)
+    np.testing.assert_allclose(float(p.total_mass * p.gravity), weight, rtol=1e-14)
+    n0 = float(table.patch_at(0.0).normal_load_left)
+    assert np.max(np.abs(np.asarray(wr.N) / n0 - 1)) < 5e-3                 # measured -0.078 %
+    # the semi-axes are the table's at N0, scaled by (N/N0)^(1/3)
+    np.testing.assert_allclose(np.asarray(wr.a), float(table.patch_at(0.0).a_left) * (wr.N / n0) ** (1 / 3),
+                               rtol=1e-12)
+
+
+def test_suspension_stiffness_by_hand(car):
+    """Connection points and rates of MODEL.md §3 seen through the Jacobian of the rhs:
+    carbody lateral -4 k4, frame yaw -(4 k2 s1^2 + 4 k1 u2^2 + 2 k6 1.5^2), frame vertical
+    -(4 k3 + 2 k5), secondary yaw damping 2 D6 1.5^2 (per bogie)."""
+    model, args, _, jacobian = car
+    lay = model.layout
+    J = jacobian(model.equilibrium_state(args))
+    mass = np.asarray(model.coordinate_inertia())
+    nq = lay.n_coordinates
+
+    def k(body, dof, rate=False):
+        i = lay.index(f"{body}.{dof}") + nq     # acceleration row
+        j = lay.index(f"{body}.{dof}_dot" if rate else f"{body}.{dof}")
+        return float(J[i, j]) * mass[i - nq]
+
+    k1, k2, k3, k4, k5, k6, d6 = 1.823e6, 3.646e6, 3.646e6, 1.823e5, 3.333e5, 9.0335e5, 1.66669e5
+    np.testing.assert_allclose(k("carbody", "y"), -4 * k4, rtol=1e-9)
+    np.testing.assert_allclose(k("frame0", "psi"), -(4 * k2 * 0.62 ** 2 + 4 * k1 * 1.074 ** 2 + 2 * k6 * 1.5 ** 2),
+                               rtol=1e-9)
+    np.testing.assert_allclose(k("frame1", "z"), -(4 * k3 + 2 * k5), rtol=1e-9)
+    np.testing.assert_allclose(k("frame0", "psi", rate=True), -2 * d6 * 1.5 ** 2, rtol=1e-9)
+
+
+def _moving_state(model):
+    """Wheelsets off-centre between the table's nodes (0.01 mm apart; see the Jacobian test)."""
+    lay = model.layout
+    x = np.zeros(model.n_states)
+    for i, (y, psi, yd, psid) in enumerate([(1.0045e-3, 2e-4, 0.02, 0.01), (-2.0055e-3, -5e-4, -0.01, 0.02),
+                                            (3.0035e-3, 1e-3, 0.03, -0.02), (0.5065e-3, 4e-3, 0.0, 0.05)]):
+        x[lay.index(f"wheelset{i}.y")], x[lay.index(f"wheelset{i}.psi")] = y, psi
+        x[lay.index(f"wheelset{i}.y_dot")], x[lay.index(f"wheelset{i}.psi_dot")] = yd, psid
+    x[lay.index("frame0.y")], x[lay.index("carbody.phi_dot")] = 1e-3, 1e-3
+    return jnp.asarray(x)
+
+
+def test_creep_forces_equal_model_md_by_hand(car, table):
+    """MODEL.md §4.4 written out: Kalker linear with the tabulated patch, SHE saturation;
+    creepages of §4.3 (longitudinal and spin; straight track, r0 = r(0))."""
+    model, args, evaluate, _ = car
+    x = _moving_state(model)
+    wr = evaluate(x)[1]
+    V, G, mu = 50.0, 2.1e11 / (2 * (1 - 0.27)), 0.15
+    lay = model.layout
+    u_all = []
+    for i in range(4):
+        yw = float(wr.y_rel[i])
+        psid = float(x[lay.index(f"wheelset{i}.psi_dot")])
+        c, pt = table.at(yw), table.patch_at(yw)
+        r0 = 0.4248829
+        for side, sgn in (("left", -1.0), ("right", 1.0)):
+            r, delta = float(getattr(c, f"r_{side}")), float(getattr(c, f"contact_angle_{side}"))
+            a_w = float(getattr(c, f"y_contact_{side}")) - yw
+            xi = 1 - r / r0 - a_w * psid / V                      # §4.3, (a_w signed: + left)
+            spin = (sgn * (V / r0) * np.sin(delta) + psid * np.cos(delta)) / V
+            s = 0 if side == "left" else 1
+            np.testing.assert_allclose(float(wr.xi[i, s]), xi, rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(float(wr.spin[i, s]), spin, rtol=1e-12)
+            N = float(wr.N[i, s])
+            scale = (N / float(getattr(pt, f"normal_load_{side}"))) ** (1 / 3)
+            a, b = float(getattr(pt, f"a_{side}")) * scale, float(getattr(pt, f"b_{side}")) * scale
+            eta = float(wr.eta[i, s])
+            fx = -a * b * G * float(getattr(pt, f"c11_{side}")) * xi
+            fy = -a * b * G * (float(getattr(pt, f"c22_{side}")) * eta
+                               + np.sqrt(a * b) * float(getattr(pt, f"c23_{side}")) * spin)
+            u = np.hypot(fx, fy) / (mu * N)
+            F = mu * N * (u - u ** 2 / 3 + u ** 3 / 27) if u < 3 else mu * N
+            u_all.append(u)
+            np.testing.assert_allclose(float(wr.Fx[i, s]), F / np.hypot(fx, fy) * fx, rtol=1e-10)
+            np.testing.assert_allclose(float(wr.Fy[i, s]), F / np.hypot(fx, fy) * fy, rtol=1e-10)
+    assert min(u_all) < 1 and max(u_all) > 3                      # both branches of SHE
+    assert float(jnp.max(jnp.abs(wr.Mz))) == 0.0                  # DYTSI: no spin moment
+
+
+def test_jacobian_equals_central_differences(car):
+    """Forward-mode Jacobian vs central differences at a moving, off-centre state.
+
+    The wheelsets sit between table nodes and the steps (1e-7 m, 1e-6 m/s) stay inside one
+    node interval: the rhs depends on roll'(y) y_dot, and roll'' of a cubic spline has a
+    corner at every node, where central differences are only O(h) accurate."""
+    model, args, evaluate, jacobian = car
+    x = _moving_state(model)
+    J = np.asarray(jacobian(x))
+    h = np.where(np.asarray(model.layout.kinds) == "velocity", 1e-6, 1e-7)
+    fd = np.stack([(np.asarray(evaluate(x.at[j].add(h[j]))[0]) - np.asarray(evaluate(x.at[j].add(-h[j]))[0]))
+                   / (2 * h[j]) for j in range(model.n_states)], axis=1)
+    scale = np.abs(J).max(axis=1, keepdims=True) + 1e-12
+    assert np.max(np.abs(J - fd) / scale) < 1e-5     # measured 4.8e-6 (O(h^2); 5.6e-4 at a node)
