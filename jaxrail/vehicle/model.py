@@ -300,35 +300,29 @@ class VehicleModel(eqx.Module):
         ts = jax.vmap(args.track)(jnp.atleast_1d(s))
         return {k: jnp.reshape(getattr(ts, k), jnp.shape(s)) for k in names}
 
+    def _evaluate_fields(self, point_type, values: Array, spline_m: Array, y_left: Array, y_right: Array):
+        """Tabulated fields of every wheelset as ``point_type`` tuples: the left wheel's at
+        y_left, the right wheel's at y_right (one spline evaluation, as `ContactTable.at`)."""
+        yg = self.contact.y
+        at = lambda g, v, m, y: point_type(*_evaluate_uniform(g, v, m, jnp.asarray(y, g.dtype)))  # noqa: E731
+        if self.per_wheelset_tables:
+            at = jax.vmap(at)
+        left = at(yg, values, spline_m, y_left)
+        right = left if y_right is y_left else at(yg, values, spline_m, y_right)
+        return left, right
+
     def _contact_at(self, y_left: Array, y_right: Array, values: Array):
         """Contact quantities of every wheelset: left fields at y_left, right at y_right.
 
-        ``values``: the table's interpolated fields stacked once (`prepare`); the same
-        spline evaluation as `ContactTable.at`."""
+        ``values``: the table's interpolated fields stacked once (`prepare`)."""
         tab = self.contact
-        at = lambda yg, v, m, y: ContactPoint(*_evaluate_uniform(yg, v, m, jnp.asarray(y, yg.dtype)))  # noqa: E731
+        cl, cr = self._evaluate_fields(ContactPoint, values, tab.spline_m, y_left, y_right)
         if self.per_wheelset_tables:
-            cl = jax.vmap(at)(tab.y, values, tab.spline_m, y_left)
-            cr = cl if y_right is y_left else jax.vmap(at)(tab.y, values, tab.spline_m, y_right)
             r0l, r0r = tab.r0_left, tab.r0_right
         else:
-            cl = at(tab.y, values, tab.spline_m, y_left)
-            cr = cl if y_right is y_left else at(tab.y, values, tab.spline_m, y_right)
             r0l = jnp.broadcast_to(tab.r0_left, y_left.shape)
             r0r = jnp.broadcast_to(tab.r0_right, y_left.shape)
         return cl, cr, r0l, r0r
-
-    def _patch_at(self, y_left: Array, y_right: Array, values: Array) -> tuple[PatchPoint, PatchPoint]:
-        """Tabulated contact patch of every wheelset (left fields at y_left, right at y_right)."""
-        tab = self.contact
-        at = lambda yg, v, m, y: PatchPoint(*_evaluate_uniform(yg, v, m, jnp.asarray(y, yg.dtype)))  # noqa: E731
-        if self.per_wheelset_tables:
-            pl = jax.vmap(at)(tab.y, values, tab.patch.spline_m, y_left)
-            pr = pl if y_right is y_left else jax.vmap(at)(tab.y, values, tab.patch.spline_m, y_right)
-        else:
-            pl = at(tab.y, values, tab.patch.spline_m, y_left)
-            pr = pl if y_right is y_left else at(tab.y, values, tab.patch.spline_m, y_right)
-        return pl, pr
 
     def _patch(self, N: Array, r: Array, curv_w: Array, curv_r: Array, aux, geo):
         """Semi-axes a, b [m] (n_wheelsets, 2) and the Kalker coefficients (or None).
@@ -341,7 +335,8 @@ class VehicleModel(eqx.Module):
             hz = hertz_ellipse(N, wheel_radius=r, wheel_curvature=curv_w, rail_curvature=curv_r, E=cs.young,
                                nu=cs.poisson, method=self.hertz_method)
             return hz.a, hz.b, None
-        pl, pr = self._patch_at(aux["y_left"], aux["y_right"], geo["patch_values"])
+        pl, pr = self._evaluate_fields(PatchPoint, geo["patch_values"], self.contact.patch.spline_m,
+                                       aux["y_left"], aux["y_right"])
         two = lambda q: jnp.stack([getattr(pl, f"{q}_left"), getattr(pr, f"{q}_right")], axis=1)  # noqa: E731
         scale = jnp.cbrt(N / two("normal_load"))
         kalker = tuple(two(q) for q in ("c11", "c22", "c23", "c33"))
