@@ -240,3 +240,19 @@ def test_jacobian_equals_central_differences(car):
                    / (2 * h[j]) for j in range(model.n_states)], axis=1)
     scale = np.abs(J).max(axis=1, keepdims=True) + 1e-12
     assert np.max(np.abs(J - fd) / scale) < 1e-5     # measured 4.8e-6 (O(h^2); 5.6e-4 at a node)
+
+
+# ------------------------------------------------------------------ track presets
+def test_dytsi_track_presets():
+    """MODEL.md §2.5: R1600 m, Phi_se = 0.073399221 rad reached linearly over 20 s."""
+    v = 40.0
+    sc = jr.track.dytsi_curve(v)
+    body = sc.track(jnp.asarray(v * 20.0 + 100.0))
+    half = sc.track(jnp.asarray(v * 10.0))
+    np.testing.assert_allclose([float(body.curvature), float(body.roll)], [-1 / 1600.0, 0.073399221302151],
+                               rtol=1e-12)
+    np.testing.assert_allclose([float(half.curvature), float(half.roll)], [-0.5 / 1600.0, 0.5 * 0.073399221302151],
+                               rtol=1e-9)
+    np.testing.assert_allclose(1.5 * np.sin(0.073399221302151), 0.110, rtol=1e-4)   # 110 mm cant
+    st = jr.track.dytsi_straight(v).track(jnp.asarray(500.0))
+    assert float(st.curvature) == 0.0 and float(st.roll) == 0.0

@@ -16,7 +16,8 @@ from jaxrail.track.irregularity import (CHANNELS, Irregularity, load_irregularit
 from jaxrail.track.layout import (GRAVITY, RAIL_DISTANCE, Track, angle_to_cant, cant_deficiency, cant_to_angle,
                                   curve, equilibrium_cant, equilibrium_speed, quasi_static_acceleration, straight,
                                   track_plane_acceleration)
-from jaxrail.track.scenarios import (SEED003_TABLE, Scenario, seed000_constant_speed_irregularity, seed000_curve,
+from jaxrail.track.scenarios import (DYTSI_CURVE, SEED003_TABLE, Scenario, dytsi_curve, dytsi_straight,
+                                     seed000_constant_speed_irregularity, seed000_curve,
                                      seed001_decreasing_speed, seed001_decreasing_speed_irregularity,
                                      seed001_ride_irregularity, seed003_scenario, seed003_scenarios, seed004_curve)
 from jaxrail.track.spectra import ERRIB176, FRA, Chinese, German, Spectrum, spectra_names, spectrum
@@ -34,5 +35,5 @@ __all__ = [
     "ConstantSpeed", "LinearSpeed",
     "Scenario", "SEED003_TABLE", "seed000_curve", "seed004_curve", "seed003_scenario", "seed003_scenarios",
     "seed001_decreasing_speed", "seed001_decreasing_speed_irregularity", "seed001_ride_irregularity",
-    "seed000_constant_speed_irregularity",
+    "seed000_constant_speed_irregularity", "DYTSI_CURVE", "dytsi_straight", "dytsi_curve",
 ]

@@ -100,6 +100,37 @@ def seed003_scenarios(*, irregularity: Irregularity | None = None) -> dict[str, 
     return {k: seed003_scenario(k, irregularity=irregularity) for k in SEED003_TABLE}
 
 
+#: DYTSI's R1600 m curve (``inputBifurcation-Cooperrider-1600m.xml``): radius [m], cant angle
+#: Phi_se [rad] (0.110 m over 1.5 m) and the duration of its linear transition [s].
+DYTSI_CURVE = (1600.0, 0.073399221302151, 20.0)
+
+
+def dytsi_straight(speed: float, *, irregularity: Irregularity | None = None) -> Scenario:
+    """DYTSI's straight-track case (``inputBifurcation-Cooperrider-straight.xml``: R = 1e99,
+    Phi_se = 0) at ``speed`` [m/s] (the peer sweeps 20-160 m/s)."""
+    return Scenario(straight(irregularity), ConstantSpeed(speed), "dytsi-straight",
+                    "DYTSI inputBifurcation-Cooperrider-straight.xml: straight track")
+
+
+def dytsi_curve(speed: float, *, body_time: float = 15.0, start: float = 0.0, direction: str = "right",
+                irregularity: Irregularity | None = None) -> Scenario:
+    """DYTSI's R1600 m curve with 0.0734 rad cant (110 mm over 1.5 m) at ``speed`` [m/s].
+
+    DYTSI ramps 1/R and the cant angle linearly in time over 20 s from the start of the run
+    (``TransientRadius``, ``TransientPhi_se``; MODEL.md §2.5); at constant speed that is a
+    clothoid with a linear cant ramp of length 20 s x speed, here from ``start`` [m], with
+    the corners rounded as `curve` rounds them.  The body lasts ``body_time`` [s] (the
+    input's TSpan, jaxrail's reading).  Direction: DYTSI's centrifugal force points to +y
+    (its y is jaxrail's, to the left) and its gravity component to -y, so the centre of the
+    curve lies on the right: ``direction="right"``.
+    """
+    radius, phi, t_transition = DYTSI_CURVE
+    tr = curve(radius, cant_angle=phi, length=speed * body_time, transition=speed * t_transition,
+               direction=direction, start=start, irregularity=irregularity)
+    return Scenario(tr, ConstantSpeed(speed), "dytsi-R1600",
+                    "DYTSI inputBifurcation-Cooperrider-1600m.xml: R1600 m, 0.0734 rad, 20 s transition")
+
+
 def seed001_decreasing_speed(v_min_kmh: float = 100.0, *, smoothing: float = 0.5) -> LinearSpeed:
     """Seed 001 §5.1: 700 km/h, deceleration 5.56 m/s^2, floored smoothly at ``v_min_kmh`` (jaxrail's choice)."""
     return LinearSpeed(700.0 / 3.6, -5.56, v_min_kmh / 3.6, smoothing=smoothing)
