@@ -35,8 +35,11 @@ def table(rsgeo_path):
 def car(table):
     model = jr.vehicles.dytsi_cooperrider(table)
     args = model.inputs(50.0)
-    evaluate = jax.jit(lambda x: (model.rhs(0.0, x, args), model.wheel_rail(0.0, x, args)))
-    jacobian = jax.jit(jax.jacfwd(lambda x: model.rhs(0.0, x, args)))
+    rhs = lambda x: model.rhs(0.0, x, args)  # noqa: E731
+    # one compiled program for everything the tests evaluate (the compile is most of their time)
+    full = jax.jit(lambda x: (rhs(x), model.wheel_rail(0.0, x, args), jax.jacfwd(rhs)(x)))
+    evaluate = lambda x: full(x)[:2]  # noqa: E731
+    jacobian = lambda x: full(x)[2]  # noqa: E731
     return model, args, evaluate, jacobian
 
 
@@ -256,3 +259,48 @@ def test_dytsi_track_presets():
     np.testing.assert_allclose(1.5 * np.sin(0.073399221302151), 0.110, rtol=1e-4)   # 110 mm cant
     st = jr.track.dytsi_straight(v).track(jnp.asarray(500.0))
     assert float(st.curvature) == 0.0 and float(st.roll) == 0.0
+
+
+# ------------------------------------------------------------------ tabulated patch of a profile table
+def test_tabulated_patch_equals_curvature_path_on_s1002_uic60():
+    """`tabulate_patch` against the Hertz ellipse from interpolated curvatures (what the model
+    computes without a patch): a, b scaled to N = 80 kN, C11 ... C33, both wheels.
+
+    Equal at the nodes; between them the two interpolations differ (measured, 201 nodes over
+    +-10 mm): median 2.6e-7, 1.3e-3 in the smooth part of |y| <= 5 mm (largest beside the jump
+    at 0.2 mm, where the curvature sum falls to 0.58 1/m), 0.037 at the flange root (5-7 mm),
+    0.77 inside the contact-point jump intervals (where both step by different cubics)."""
+    from jaxrail.contact import geometry, hertz_ellipse, kalker_coefficients, s1002, tabulate_patch, uic60
+
+    tab = geometry(s1002(), uic60(), n=201, y_max=0.010)      # the table of test_geometry (shared compile)
+    tp = jax.jit(tabulate_patch)(tab)
+    y = np.asarray(tab.y)
+    dense = np.linspace(-0.010, 0.010, 8001)
+
+    @jax.jit
+    def relative_difference(yq):
+        N = jnp.full(yq.shape, 8e4)
+        c, p = tab.at(yq), tp.patch_at(yq)
+        out = []
+        for side in ("left", "right"):
+            hz = hertz_ellipse(N, wheel_radius=getattr(c, f"r_{side}"), E=2.1e11, nu=0.28, method="exact",
+                               wheel_curvature=getattr(c, f"curvature_wheel_{side}"),
+                               rail_curvature=getattr(c, f"curvature_rail_{side}"))
+            s = (N / getattr(p, f"normal_load_{side}")) ** (1 / 3)
+            ref = (hz.a, hz.b, *kalker_coefficients(hz.a / hz.b, 0.28))
+            got = [getattr(p, f"{q}_{side}") for q in ("a", "b", "c11", "c22", "c23", "c33")]
+            out += [g * (s if q < 2 else 1.0) / r - 1 for q, (g, r) in enumerate(zip(got, ref))]
+        return jnp.abs(jnp.stack(out)).max(0)
+
+    e = np.asarray(relative_difference(jnp.asarray(np.concatenate([y, dense]))))
+    e_nodes, e = e[:y.size], e[y.size:]
+    jumps = np.flatnonzero(np.asarray(tab.jump_left | tab.jump_right)[:-1])
+    assert jumps.size >= 4                                     # S1002/UIC60 1:40 has jumps
+    in_jump = np.zeros(dense.shape, bool)
+    for i in jumps:
+        in_jump |= (dense >= y[i]) & (dense <= y[i + 1])
+    assert e_nodes.max() < 1e-12
+    assert np.median(e) < 1e-6
+    assert e[~in_jump & (np.abs(dense) <= 5e-3)].max() < 2e-3
+    assert e[~in_jump & (np.abs(dense) > 5e-3) & (np.abs(dense) <= 7e-3)].max() < 0.05
+    assert e[in_jump].max() < 1.0

@@ -4,7 +4,7 @@ Layering inside the package (imports point downward only)::
 
     geometry.py (contact search), rsgeo.py (RSGEO tables) -> table.py (ContactTable) -> _spline
     conicity.py (EN 15302 etc.), inversion.py -> table.py, geometry.py
-    creep.py, fastsim.py -> kalker.py, hertz.py
+    creep.py, fastsim.py, patch.py (tabulate_patch) -> kalker.py, hertz.py
     wear.py, standard_profiles.py, profile_io.py -> profile.py (Profile)
 """
 
@@ -19,6 +19,7 @@ from jaxrail.contact.kalker import creep_coefficients, kalker_coefficients
 from jaxrail.contact.profile import Profile
 from jaxrail.contact.profile_io import load_profile, mbench_s1002, mbench_uic60, save_profile_csv
 from jaxrail.contact.standard_profiles import e1_60, s1002, uic60
+from jaxrail.contact.patch import tabulate_patch
 from jaxrail.contact.rsgeo import load_rsgeo
 from jaxrail.contact.table import ContactPatch, ContactPoint, ContactTable, PatchPoint
 from jaxrail.contact.wear import hollow_metrics, hollow_wear, perturb, seed002_wear_series
@@ -26,7 +27,7 @@ from jaxrail.contact.wear import hollow_metrics, hollow_wear, perturb, seed002_w
 __all__ = [
     "Profile", "s1002", "uic60", "e1_60", "load_profile", "save_profile_csv", "mbench_s1002", "mbench_uic60",
     "hollow_wear", "perturb", "hollow_metrics", "seed002_wear_series",
-    "geometry", "ContactTable", "ContactPoint", "ContactPatch", "PatchPoint", "load_rsgeo",
+    "geometry", "ContactTable", "ContactPoint", "ContactPatch", "PatchPoint", "load_rsgeo", "tabulate_patch",
     "equivalent_conicity", "conicity_function", "nominal_conicity", "conicity_details", "ConicityDetails",
     "characterise", "ConicityCharacteristics", "conicity_class", "CONICITY_CLASSES", "conicity_slope",
     "negative_slope",
