@@ -11,8 +11,11 @@ the S1002/UIC60 1:40 contact table with Polach creep, all in one process:
     central finite differences of the same jitted rhs (2 n evaluations, batched in one
     vmapped call — the fastest FD possible in JAX) and the max relative difference.
 
+(c) ``rhs`` with the table's contact patch tabulated (``contact.tabulate_patch``: Hertz
+    semi-axes and Kalker coefficients at the nodes), batch 1 and batched, beside (a).
+
 Prints a table and writes benchmarks/results/bench_model.json with keys ``n_states``,
-``rhs_us``, ``jacobians_per_s`` (and more).  ``--quick`` (under a minute): batch 128 and 32
+``rhs_us``, ``rhs_us_tabulated_patch``, ``jacobians_per_s`` (and more).  ``--quick`` (under a minute): batch 128 and 32
 designs, without the ``prepared`` and batch-1 Jacobian rows (null in bench_model_quick.json),
 the FD check on the first design.
 """
@@ -75,6 +78,13 @@ def main(argv=None):
     rhsp = eqx.filter_jit(lambda m, xs: jax.vmap(lambda x: m.rhs(0.0, x, args, prepared=m.prepare()))(xs))
     t_rhsp = np.nan if a.quick else _time(rhsp, model, xs, min_time=min_time)
     t_rhsb2 = np.nan if a.quick else _time(rhsb, model, xs, min_time=min_time)  # again, interleaved
+    # the same table with its Hertz ellipse and Kalker coefficients tabulated at the nodes
+    # (contact.tabulate_patch): the rhs scales the tabulated semi-axes instead of computing them
+    model_tab = jr.VehicleModel(params, jr.contact.tabulate_patch(table, young=params.contact.young,
+                                                                 poisson=params.contact.poisson),
+                                jr.contact.Polach())
+    t_rhs1_tab = _time(rhs1, model_tab, x, min_time=min_time)
+    t_rhsb_tab = _time(rhsb, model_tab, xs, min_time=min_time)
 
     jac1 = eqx.filter_jit(lambda m, x: jax.jacfwd(lambda x: m.rhs(0.0, x, args))(x))
     h = jnp.asarray(np.where(np.asarray(lay.kinds) == "internal", 1e-4, 1e-7))
@@ -107,6 +117,9 @@ def main(argv=None):
     rows = [
         ("rhs, batch 1", f"{t_rhs1 * 1e6:.1f} us/eval", f"{1 / t_rhs1:.3g}/s"),
         (f"rhs, batch {batch}", f"{t_rhsb / batch * 1e6:.2f} us/eval", f"{batch / t_rhsb:.3g}/s"),
+        ("rhs tabulated patch, batch 1", f"{t_rhs1_tab * 1e6:.1f} us/eval", f"{1 / t_rhs1_tab:.3g}/s"),
+        (f"rhs tabulated patch, batch {batch}", f"{t_rhsb_tab / batch * 1e6:.2f} us/eval",
+         f"{batch / t_rhsb_tab:.3g}/s"),
         (f"rhs prepared, batch {batch}", f"{t_rhsp / batch * 1e6:.2f} us/eval",
          f"{batch / t_rhsp:.3g}/s  (plain again: {t_rhsb2 / batch * 1e6:.2f} us)"),
         ("jacfwd, batch 1", f"{t_jac1 * 1e3:.2f} ms", f"{1 / t_jac1:.3g}/s"),
@@ -120,6 +133,7 @@ def main(argv=None):
     for r in rows:
         print(f"  {r[0]:<{w}}  {r[1]:>20}  {r[2]}")
     out = dict(n_states=n, rhs_us=t_rhs1 * 1e6, rhs_batch_us=t_rhsb / batch * 1e6, rhs_batch=batch,
+               rhs_us_tabulated_patch=t_rhs1_tab * 1e6, rhs_batch_us_tabulated_patch=t_rhsb_tab / batch * 1e6,
                rhs_prepared_batch_us=t_rhsp / batch * 1e6, rhs_batch_again_us=t_rhsb2 / batch * 1e6,
                loadavg=os.getloadavg(),
                rhs_per_s_batch=batch / t_rhsb, jacobians_per_s=n_designs / t_jacb, jacobian_single_ms=t_jac1 * 1e3,
