@@ -304,3 +304,34 @@ def test_tabulated_patch_equals_curvature_path_on_s1002_uic60():
     assert e[~in_jump & (np.abs(dense) <= 5e-3)].max() < 2e-3
     assert e[~in_jump & (np.abs(dense) > 5e-3) & (np.abs(dense) <= 7e-3)].max() < 0.05
     assert e[in_jump].max() < 1.0
+
+
+# ------------------------------------------------------------------ elastic normal contact
+def test_elastic_normal_contact_loads_by_hand(table):
+    """normal_contact="elastic": wheelset z and roll free, N = N0 (1 + dq/q0)^1.5 (MODEL.md
+    §4.2) with dq = sin(d) droll r - cos(d) (dz + droll a_w) on the left wheel and
+    -sin(d) droll r - cos(d) (dz - droll a_w) on the right (straight track); at the
+    rigid-contact position N = N0(y)."""
+    model = jr.vehicles.dytsi_cooperrider(table, normal_contact="elastic")
+    lay = model.layout
+    assert model.n_states == 62 and lay.index("wheelset0.z") == 1 and lay.index("wheelset3.phi") == 14
+    args = model.inputs(50.0)
+    wheel_rail = jax.jit(lambda x: model.wheel_rail(0.0, x, args))
+    x = np.zeros(model.n_states)
+    ys, dzs, dphis = (1.0045e-3, -2.0055e-3, 3.0035e-3, 0.0), (-2e-6, 1e-6, -5e-6, 0.0), (1e-5, -2e-5, 0.0, 0.0)
+    for i in range(4):
+        c = table.at(ys[i])
+        x[lay.index(f"wheelset{i}.y")] = ys[i]
+        x[lay.index(f"wheelset{i}.z")] = float(c.z) + dzs[i]          # above the rigid-contact height
+        x[lay.index(f"wheelset{i}.phi")] = float(c.roll) + dphis[i]
+    wr = wheel_rail(jnp.asarray(x))
+    for i in range(4):
+        c, p = table.at(ys[i]), table.patch_at(ys[i])
+        for s, side, sgn in ((0, "left", -1.0), (1, "right", 1.0)):
+            d, r = float(getattr(c, f"contact_angle_{side}")), float(getattr(c, f"r_{side}"))
+            arm = float(getattr(c, f"y_contact_{side}")) - ys[i]            # a_w left, -a_w right
+            dq = -sgn * np.sin(d) * dphis[i] * r - np.cos(d) * (dzs[i] + dphis[i] * arm)
+            N = float(getattr(p, f"normal_load_{side}")) * (1 + dq / float(getattr(p, f"penetration_{side}"))) ** 1.5
+            np.testing.assert_allclose(float(wr.N[i, s]), N, rtol=1e-12)
+            np.testing.assert_allclose(float(wr.Q[i, s]), N * np.cos(d), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(wr.N[3]), float(table.patch_at(0.0).normal_load_left), rtol=1e-13)

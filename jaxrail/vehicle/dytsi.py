@@ -105,7 +105,8 @@ def dytsi_cooperrider_params(*, pitch_inertia: str = "peer") -> VehicleParams:
 
 
 def dytsi_cooperrider(contact: ContactTable | str | Path, *, pitch_inertia: str = "peer", config: str = "full",
-                      spin_moment: bool = False, mu: float = DYTSI_MU) -> VehicleModel:
+                      spin_moment: bool = False, mu: float = DYTSI_MU,
+                      normal_contact: str = "constraint") -> VehicleModel:
     """The DYTSI Cooperrider car as a ready `VehicleModel` (MODEL.md; see the module docstring).
 
     Args:
@@ -116,7 +117,10 @@ def dytsi_cooperrider(contact: ContactTable | str | Path, *, pitch_inertia: str 
         config: ``"full"`` (default) or ``"lateral"``, as `VehicleModel`.
         spin_moment: apply the creep spin moment (default False: DYTSI applies none).
         mu: friction coefficient of the Shen-Hedrick-Elkins law (default 0.15, DYTSI's).
+        normal_contact: ``"constraint"`` (default; 46 states) or ``"elastic"`` (DYTSI's
+            formulation, MODEL.md §4.2: wheelset z and roll free, N = N0 (1 + dq/q0)^1.5;
+            54 states), see `VehicleModel`.
     """
     table = contact if isinstance(contact, ContactTable) else load_rsgeo(contact)
     return VehicleModel(dytsi_cooperrider_params(pitch_inertia=pitch_inertia), table, ShenHedrickElkins(mu=mu),
-                        config=config, spin_moment=spin_moment)
+                        config=config, spin_moment=spin_moment, normal_contact=normal_contact)

@@ -50,9 +50,10 @@ from jaxrail.vehicle.inputs import RunInputs
 from jaxrail.vehicle.layout import StateLayout
 from jaxrail.vehicle.params import VehicleParams
 
-__all__ = ["VehicleModel", "WheelRailState", "CONFIGS"]
+__all__ = ["VehicleModel", "WheelRailState", "CONFIGS", "NORMAL_CONTACTS"]
 
 CONFIGS = ("full", "lateral")
+NORMAL_CONTACTS = ("constraint", "elastic")
 _BODY_DOFS = {"full": ("y", "z", "phi", "theta", "psi"), "lateral": ("y", "phi", "psi")}
 _POSE_INDEX = {"x": 0, "y": 1, "z": 2, "phi": 3, "theta": 4, "psi": 5}
 _KN = 1.0e3  # internal damper forces are states in kN
@@ -115,6 +116,12 @@ class VehicleModel(eqx.Module):
         hertz_method: ``"fast"`` (default, smooth fit, 6e-6 relative) or ``"exact"``.
         spin_moment: apply the creep law's spin moment Mz to the wheelsets (default True;
             False reproduces codes that leave it out, e.g. DYTSI, MODEL.md §4.5).
+        normal_contact: ``"constraint"`` (default: wheelset z and roll follow the table's
+            rigid-contact z(y), roll(y); normal loads from the quasi-static balance) or
+            ``"elastic"`` (wheelset z and roll are coordinates; each normal load follows from
+            the penetration, N = N0 (1 + dq/q0)^1.5 with the table patch's N0(y), q0(y), as
+            DYTSI does, MODEL.md §4.2; needs a table with a `ContactPatch`).  docs/model.md
+            lists where the two differ.
 
     Contact patch: when the table carries a `jaxrail.contact.ContactPatch` (e.g.
     `jaxrail.contact.load_rsgeo`), the semi-axes are the tabulated ones scaled by
@@ -136,11 +143,12 @@ class VehicleModel(eqx.Module):
     per_wheelset_tables: bool = eqx.field(static=True, default=False)
     hertz_method: str = eqx.field(static=True, default="fast")
     spin_moment: bool = eqx.field(static=True, default=True)
+    normal_contact: str = eqx.field(static=True, default="constraint")
 
     def __init__(self, params: VehicleParams, contact: ContactTable | Sequence[ContactTable],
                  creep: CreepLaw | None = None, *, config: str = "full", speed_state: bool = False,
                  gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2,
-                 spin_moment: bool = True):
+                 spin_moment: bool = True, normal_contact: str = "constraint"):
         if not isinstance(params, VehicleParams):
             raise TypeError(f"VehicleModel.params must be VehicleParams, got {type(params).__name__}")
         if config not in CONFIGS:
@@ -170,6 +178,12 @@ class VehicleModel(eqx.Module):
         self.gauge_irregularity = bool(gauge_irregularity)
         self.hertz_method = hertz_method
         self.spin_moment = bool(spin_moment)
+        if normal_contact not in NORMAL_CONTACTS:
+            raise ValueError(f"VehicleModel.normal_contact must be one of {NORMAL_CONTACTS}, got {normal_contact!r}")
+        if normal_contact == "elastic" and self.contact.patch is None:
+            raise ValueError("VehicleModel.normal_contact='elastic' needs a contact table with a tabulated patch "
+                             "(N0, q0): use contact.load_rsgeo or contact.tabulate_patch")
+        self.normal_contact = normal_contact
         self.floor_height = jnp.asarray(floor_height, dtype=jnp.result_type(float))
 
     def validate(self) -> "VehicleModel":
@@ -196,8 +210,9 @@ class VehicleModel(eqx.Module):
 
     def _coordinates(self) -> list[tuple[str, str]]:
         coords = []
+        ws = ("y", "z", "phi", "psi") if self.normal_contact == "elastic" else ("y", "psi")
         for i in range(self.n_wheelsets):
-            coords += [(f"wheelset{i}", "y"), (f"wheelset{i}", "psi")]
+            coords += [(f"wheelset{i}", d) for d in ws]
         for j in range(self.n_bogies):
             coords += [(f"frame{j}", d) for d in _BODY_DOFS[self.config]]
         coords += [("carbody", d) for d in _BODY_DOFS[self.config]]
@@ -324,20 +339,18 @@ class VehicleModel(eqx.Module):
             r0r = jnp.broadcast_to(tab.r0_right, y_left.shape)
         return cl, cr, r0l, r0r
 
-    def _patch(self, N: Array, r: Array, curv_w: Array, curv_r: Array, aux, geo):
+    def _patch(self, N: Array, r: Array, curv_w: Array, curv_r: Array, pt):
         """Semi-axes a, b [m] (n_wheelsets, 2) and the Kalker coefficients (or None).
 
         From the table's `ContactPatch` when it has one: the tabulated semi-axes scaled by
         (N/N0)^(1/3) and the tabulated C11, C22, C23, C33; otherwise the Hertz ellipse from
         the curvatures (Kalker's coefficients then follow from a/b in the creep law)."""
         cs = self.params.contact
-        if self.contact.patch is None:
+        if pt is None:
             hz = hertz_ellipse(N, wheel_radius=r, wheel_curvature=curv_w, rail_curvature=curv_r, E=cs.young,
                                nu=cs.poisson, method=self.hertz_method)
             return hz.a, hz.b, None
-        pl, pr = self._evaluate_fields(PatchPoint, geo["patch_values"], self.contact.patch.spline_m,
-                                       aux["y_left"], aux["y_right"])
-        two = lambda q: jnp.stack([getattr(pl, f"{q}_left"), getattr(pr, f"{q}_right")], axis=1)  # noqa: E731
+        two = _two_wheels(*pt)
         scale = jnp.cbrt(N / two("normal_load"))
         kalker = tuple(two(q) for q in ("c11", "c22", "c23", "c33"))
         return two("a") * scale, two("b") * scale, kalker
@@ -389,8 +402,16 @@ class VehicleModel(eqx.Module):
         else:
             z_tab, roll_tab = cl.z, cl.roll
         z_tab = z_tab - geo["z0_table"]
-        P = P.at[:nw, 2].set(trw["level"] + y_rel * trw["roll"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
+        z_rail = trw["level"] + y_rel * trw["roll"]
         aux = dict(y_rel=y_rel, y_left=yl, y_right=yr, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
+        if self.normal_contact == "elastic":
+            # z, roll are coordinates (absolute, on the rolled rail plane); their departures
+            # from the rigid-contact position give the penetrations
+            P = P.at[:nw, 2].add(z_rail).at[:nw, 3].add(trw["roll"])
+            aux["dz_contact"] = P[:nw, 2] - (z_rail + z_tab)
+            aux["droll_contact"] = P[:nw, 3] - (trw["roll"] + roll_tab)
+        else:
+            P = P.at[:nw, 2].set(z_rail + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
         return P, aux
 
     # ================================================================ elements
@@ -610,24 +631,44 @@ class VehicleModel(eqx.Module):
         Omega = V / r0
         M_gyro_x = p.wheelset.spin_inertia * Omega * yaw_rate
         Fz, Fy, Mx = W_nc[:, 2], W_nc[:, 1], W_nc[:, 3] + M_gyro_x
-        rbar = (rl + rr) / 2
-        QL = (-Mx + rbar * Fy + a_r * Fz) / (a_l - a_r)
-        QR = -Fz - QL
-        Q = jnp.stack([QL, QR], axis=1)
-        Qpos = softplus(Q, p.smoothing.load)
         delta = jnp.stack([dl, dr], axis=1)
-        N = Qpos / jnp.cos(delta)
-        # creepages (contact frames x, t, n; n into the wheel)
         r = jnp.stack([rl, rr], axis=1)
         arm = jnp.stack([a_l, a_r], axis=1)
-        xi = 1.0 - r / r0[:, None] - arm * yaw_rate[:, None] / V
-        eta = ((ydot_rel / V - psi_rel)[:, None] + r * roll_rate[:, None] / V) / jnp.cos(delta)
         sgn = jnp.array([-1.0, 1.0], r.dtype)  # n_L = (0, -sin, cos), n_R = (0, +sin, cos)
+        pt = None
+        if self.contact.patch is not None:
+            pt = self._evaluate_fields(PatchPoint, geo["patch_values"], self.contact.patch.spline_m,
+                                       aux["y_left"], aux["y_right"])
+        elastic = self.normal_contact == "elastic"
+        if elastic:
+            phi_t = trw["roll"][:, None]
+            N, normal_wrench = _elastic_normal_loads(_two_wheels(*pt), delta, sgn, phi_t, r, arm,
+                                                     aux["dz_contact"][:, None], aux["droll_contact"][:, None])
+            Q = N * jnp.cos(delta)
+            Qpos = Q
+        else:
+            rbar = (rl + rr) / 2
+            QL = (-Mx + rbar * Fy + a_r * Fz) / (a_l - a_r)
+            QR = -Fz - QL
+            Q = jnp.stack([QL, QR], axis=1)
+            Qpos = softplus(Q, p.smoothing.load)
+            N = Qpos / jnp.cos(delta)
+        # creepages (contact frames x, t, n; n into the wheel)
+        xi = 1.0 - r / r0[:, None] - arm * yaw_rate[:, None] / V
+        if elastic:
+            # slip of the wheel's contact point relative to the rail, projected on the tangent
+            # t = (0, cos d, -sgn sin d): z and roll are free (MODEL.md §4.3)
+            roll_rate_rel = roll_rate - V * trw["roll_ds"]
+            v_y = (ydot_rel - V * psi_rel)[:, None] + r * roll_rate_rel[:, None]
+            v_z = (Pdot[:nw, 2] - V * trw["level_ds"])[:, None] + arm * roll_rate_rel[:, None]
+            eta = (v_y * jnp.cos(delta) - sgn * v_z * jnp.sin(delta)) / V
+        else:
+            eta = ((ydot_rel / V - psi_rel)[:, None] + r * roll_rate[:, None] / V) / jnp.cos(delta)
         spin = (yaw_rate[:, None] * jnp.cos(delta) + sgn * Omega[:, None] * jnp.sin(delta)) / V
         # Hertz ellipse and creep law
         curv_w = jnp.stack([cl.curvature_wheel_left, cr.curvature_wheel_right], axis=1)
         curv_r = jnp.stack([cl.curvature_rail_left, cr.curvature_rail_right], axis=1)
-        a_c, b_c, kalker = self._patch(N, r, curv_w, curv_r, aux, geo)
+        a_c, b_c, kalker = self._patch(N, r, curv_w, curv_r, pt)
         cf = self.creep(creepages=(xi, eta, spin), normal_load=N, a=a_c, b=b_c, G=cs.shear_modulus,
                         nu=cs.poisson, speed=V, kalker=kalker)
         Mz = cf.Mz if self.spin_moment else jnp.zeros_like(cf.Mz)
@@ -643,6 +684,8 @@ class VehicleModel(eqx.Module):
         My_w = rho_z * Fx_w + Mz * ny
         Mz_w = -rho_y * Fx_w + Mz * nz
         wrench = jnp.stack([Fx_w.sum(1), Fy_w.sum(1), Fz_w.sum(1), Mx_w.sum(1), My_w.sum(1), Mz_w.sum(1)], axis=1)
+        if elastic:
+            wrench = wrench + normal_wrench
         # gyroscopic moments of the spinning wheelset (workless)
         wrench = wrench.at[:, 3].add(M_gyro_x).at[:, 5].add(-p.wheelset.spin_inertia * Omega * roll_rate)
         # lateral wheel/rail force on the wheel (track frame): normal + creep.  The total
@@ -653,8 +696,11 @@ class VehicleModel(eqx.Module):
         # the creep forces' own vertical and roll parts included (the tangent planes are
         # tilted by the contact angles), so those reach Y through the constraint as well.
         Yn_split = -Qpos * jnp.tan(delta) * jnp.array([1.0, -1.0], r.dtype)
-        Yn_total = (Fz + Fz_w.sum(1)) * dz_dy + (Mx + Mx_w.sum(1)) * dphi_dy
-        corr = (Yn_total - Yn_split.sum(1)) / 2
+        if elastic:       # the normal forces are explicit: no constraint correction
+            corr = jnp.zeros_like(Yn_split[:, 0])
+        else:
+            Yn_total = (Fz + Fz_w.sum(1)) * dz_dy + (Mx + Mx_w.sum(1)) * dphi_dy
+            corr = (Yn_total - Yn_split.sum(1)) / 2
         # the flange safety spring is a rail force on the flanging wheel (left for y_rel > 0)
         Y_flange = -jnp.stack([f_flange_sides[0], -f_flange_sides[1]], axis=1)
         Y_h = Yn_split + corr[:, None] + Fy_w + Y_flange
@@ -795,6 +841,9 @@ class VehicleModel(eqx.Module):
 
         Relative to the nominal state.  Exact for the conservative part of the model: with
         creep and damping removed it is constant along trajectories (straight, ideal track)."""
+        if self.normal_contact == "elastic":
+            raise ValueError("VehicleModel.energy: not available with normal_contact='elastic' (the contact "
+                             "potential is not modelled)")
         p = self.params
         q, qd, internal = self._split(x)
         geo = self.prepare()
@@ -830,3 +879,29 @@ class VehicleModel(eqx.Module):
         mass = geo["inertia"][bi, pi]
         e += 0.5 * jnp.sum(mass * qd ** 2)
         return e
+
+
+def _two_wheels(pl: PatchPoint, pr: PatchPoint):
+    """``q -> (n_wheelsets, 2)`` array of a patch quantity, [left, right]."""
+    return lambda q: jnp.stack([getattr(pl, f"{q}_left"), getattr(pr, f"{q}_right")], axis=1)
+
+
+def _elastic_normal_loads(two, delta, sgn, phi_t, r, arm, dz, droll):
+    """Normal loads [N] (nw, 2) and their wrench on the wheelsets (nw, 6), elastic contact.
+
+    The wheel's contact point at rho = (0, arm, -r) (rail-plane frame, rolled by the track
+    roll phi_t) moves by (0, -droll rho_z, dz + droll rho_y) when the wheelset leaves its
+    rigid-contact position by dz [m] (up) and droll [rad]; the penetration grows by
+    dq = -n . that displacement, n = (0, sgn sin(delta - sgn phi_t), cos(delta - sgn phi_t))
+    the contact normal (rail to wheel), and N = N0 (1 + dq/q0)^1.5 (Hertz; MODEL.md §4.2),
+    with 1 + dq/q0 floored smoothly at 0 (loss of contact; softplus of width 1e-3)."""
+    ang = delta - sgn * phi_t
+    ny, nz = sgn * jnp.sin(ang), jnp.cos(ang)
+    c, s = jnp.cos(phi_t), jnp.sin(phi_t)
+    rho_y, rho_z = arm * c + r * s, arm * s - r * c
+    dq = -(ny * (-droll * rho_z) + nz * (dz + droll * rho_y))
+    N = two("normal_load") * softplus(1.0 + dq / two("penetration"), 1e-3) ** 1.5
+    Fy, Fz = N * ny, N * nz
+    Mx = rho_y * Fz - rho_z * Fy
+    zero = jnp.zeros_like(Fy[:, 0])
+    return N, jnp.stack([zero, Fy.sum(1), Fz.sum(1), Mx.sum(1), zero, zero], axis=1)
