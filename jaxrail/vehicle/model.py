@@ -261,7 +261,11 @@ class VehicleModel(eqx.Module):
 
     def equilibrium_state(self, args: RunInputs | None = None) -> Array:
         """The nominal state: zero displacements (the static equilibrium on straight track,
-        preloads balance gravity), zero damper forces; speed and distance from ``args``."""
+        preloads balance gravity), zero damper forces; speed and distance from ``args``.
+
+        With ``normal_contact="elastic"`` it is the rigid-contact position, where each wheel
+        carries the table's N0(0) rather than its share of the weight; the static equilibrium
+        lies a few 1e-8 m away (`jaxrail.stability.equilibrium`)."""
         x = jnp.zeros(self.n_states, dtype=jnp.result_type(float))
         if self.speed_state:
             v0 = jnp.asarray(30.0) if args is None else args.speed_at(0.0)
