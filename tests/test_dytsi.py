@@ -335,3 +335,28 @@ def test_elastic_normal_contact_loads_by_hand(table):
             np.testing.assert_allclose(float(wr.N[i, s]), N, rtol=1e-12)
             np.testing.assert_allclose(float(wr.Q[i, s]), N * np.cos(d), rtol=1e-12)
     np.testing.assert_allclose(np.asarray(wr.N[3]), float(table.patch_at(0.0).normal_load_left), rtol=1e-13)
+
+
+def test_dytsi_params_table_and_toml_round_trip(tmp_path):
+    """MODEL.md §2 values in the parameter tree, derived rates of §2.2, TOML round trip."""
+    from jaxrail.vehicle import load_vehicle, save_vehicle
+
+    p = jr.vehicles.dytsi_cooperrider_params()
+    assert (float(p.carbody.mass), float(p.frame.mass), float(p.wheelset.mass)) == (44388.0, 2918.9, 1022.0)
+    assert float(p.carbody.pitch_inertia) == 2.8e5                                   # quirk 2
+    assert float(jr.vehicles.dytsi_cooperrider_params(pitch_inertia="declared").carbody.pitch_inertia) == 5.0e5
+    np.testing.assert_allclose(float(p.contact.shear_modulus), 1.4384e11, rtol=1e-4)
+    np.testing.assert_allclose([float(p.frame.cg_height), float(p.carbody.cg_height)], [0.5012, 2.0596], rtol=1e-14)
+    # §2.2 derived: primary yaw 2 k2 s1^2 = 2.803e6 N m/rad; secondary yaw 2 k6 1.5^2 = 4.065e6 N m/rad
+    np.testing.assert_allclose(2 * float(p.primary.kx) * float(p.primary.semi_spacing) ** 2, 2.803e6, rtol=1e-3)
+    yd = p.yaw_damper
+    np.testing.assert_allclose(2 * float(yd.stiffness) * float(yd.semi_spacing) ** 2, 4.065e6, rtol=1e-3)
+    np.testing.assert_allclose(2 * float(yd.damper.damping) * float(yd.semi_spacing) ** 2, 7.50e5, rtol=1e-3)
+    q = load_vehicle(save_vehicle(p, tmp_path / "dytsi.toml"))
+    assert q.yaw_damper.maxwell is False and float(q.yaw_damper.stiffness) == float(yd.stiffness)
+    for a, b in zip(jax.tree.leaves(p), jax.tree.leaves(q)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="pitch_inertia"):
+        jr.vehicles.dytsi_cooperrider_params(pitch_inertia="x")
+    with pytest.raises(ValueError, match="YawDamper.stiffness must be 0 for a Maxwell element"):
+        jr.vehicle.YawDamper(damper=yd.damper, semi_spacing=1.5, length=0.759, angle=0.0, stiffness=1e5)
