@@ -190,6 +190,9 @@ class ContactTable(eqx.Module):
     gap at the best secondary contact candidate), ``jump_left/right`` (the
     contact point jumps between node i and i+1 by more than the jump
     threshold), ``converged`` (the contact Newton solve met its tolerance).
+
+    ``patch``: optional `ContactPatch` (tabulated semi-axes, Kalker coefficients, N0, q0;
+    `jaxrail.contact.load_rsgeo`, `jaxrail.contact.tabulate_patch`), None otherwise.
     """
 
     y: Float[Array, " n"]
@@ -436,6 +439,7 @@ class ContactTable(eqx.Module):
             "jumps": int(np.sum(np.asarray(self.jump_left)) + np.sum(np.asarray(self.jump_right))),
             "two_point_nodes": int(np.sum(np.asarray(self.two_point_left) | np.asarray(self.two_point_right))),
             "all_converged": bool(np.all(np.asarray(self.converged))),
+            "patch": self.patch is not None,
         }
 
 
