@@ -16,7 +16,8 @@ from jaxrail.track.irregularity import (CHANNELS, Irregularity, load_irregularit
 from jaxrail.track.layout import (GRAVITY, RAIL_DISTANCE, Track, angle_to_cant, cant_deficiency, cant_to_angle,
                                   curve, equilibrium_cant, equilibrium_speed, quasi_static_acceleration, straight,
                                   track_plane_acceleration)
-from jaxrail.track.scenarios import (OPERATING_SCENARIOS, Scenario, aar5_irregularity, decreasing_speed_irregularity,
+from jaxrail.track.scenarios import (DYTSI_CURVE, OPERATING_SCENARIOS, Scenario, aar5_irregularity, decreasing_speed_irregularity,
+                                     dytsi_curve, dytsi_straight,
                                      decreasing_speed_profile, operating_scenario, operating_scenarios, r300_curve,
                                      r5000_curve, ride_irregularity)
 from jaxrail.track.spectra import ERRIB176, FRA, Chinese, German, Spectrum, spectra_names, spectrum
@@ -35,4 +36,5 @@ __all__ = [
     "Scenario", "OPERATING_SCENARIOS", "r5000_curve", "r300_curve", "operating_scenario", "operating_scenarios",
     "decreasing_speed_profile", "decreasing_speed_irregularity", "ride_irregularity",
     "aar5_irregularity",
+    "DYTSI_CURVE", "dytsi_straight", "dytsi_curve",
 ]

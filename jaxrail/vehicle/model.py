@@ -41,7 +41,7 @@ from jaxrail._smooth import softplus
 from jaxrail.contact.creep import CreepLaw, Polach
 from jaxrail.contact.hertz import hertz_ellipse
 from jaxrail._validate import validate
-from jaxrail.contact.table import (INTERPOLATED_FIELDS, ContactPoint, ContactTable, _evaluate_uniform,
+from jaxrail.contact.table import (INTERPOLATED_FIELDS, ContactPoint, ContactTable, PatchPoint, _evaluate_uniform,
                                    check_table_converged)
 from jaxrail.vehicle.elements import (bilinear_damper_force, bilinear_damper_velocity, dead_band,
                                       dead_band_potential, progressive_stop_force, progressive_stop_potential,
@@ -50,9 +50,10 @@ from jaxrail.vehicle.inputs import RunInputs
 from jaxrail.vehicle.layout import StateLayout
 from jaxrail.vehicle.params import VehicleParams
 
-__all__ = ["VehicleModel", "WheelRailState", "CONFIGS"]
+__all__ = ["VehicleModel", "WheelRailState", "CONFIGS", "NORMAL_CONTACTS"]
 
 CONFIGS = ("full", "lateral")
+NORMAL_CONTACTS = ("constraint", "elastic")
 _BODY_DOFS = {"full": ("y", "z", "phi", "theta", "psi"), "lateral": ("y", "phi", "psi")}
 _POSE_INDEX = {"x": 0, "y": 1, "z": 2, "phi": 3, "theta": 4, "psi": 5}
 _KN = 1.0e3  # internal damper forces are states in kN
@@ -113,6 +114,19 @@ class VehicleModel(eqx.Module):
         gauge_irregularity: evaluate left/right contact at y_rel -+ gauge/2 (two table
             look-ups per wheelset) so gauge irregularities act.
         hertz_method: ``"fast"`` (default, smooth fit, 6e-6 relative) or ``"exact"``.
+        spin_moment: apply the creep law's spin moment Mz to the wheelsets (default True;
+            False reproduces codes that leave it out, e.g. DYTSI, MODEL.md §4.5).
+        normal_contact: ``"constraint"`` (default: wheelset z and roll follow the table's
+            rigid-contact z(y), roll(y); normal loads from the quasi-static balance) or
+            ``"elastic"`` (wheelset z and roll are coordinates; each normal load follows from
+            the penetration, N = N0 (1 + dq/q0)^1.5 with the table patch's N0(y), q0(y), as
+            DYTSI does, MODEL.md §4.2; needs a table with a `ContactPatch`).  docs/model.md
+            lists where the two differ.
+
+    Contact patch: when the table carries a `jaxrail.contact.ContactPatch` (e.g.
+    `jaxrail.contact.load_rsgeo`), the semi-axes are the tabulated ones scaled by
+    (N/N0)^(1/3) and the creep coefficients the tabulated C11, C22, C23, C33; otherwise the
+    Hertz ellipse from the table's curvatures and Kalker's coefficients from a/b.
 
     State: ``x = [q, q_dot, internal]`` (`layout`, `state_names`); internal states are the
     Maxwell damper forces in kN (yaw dampers per bogie and side, then lateral dampers),
@@ -128,10 +142,13 @@ class VehicleModel(eqx.Module):
     gauge_irregularity: bool = eqx.field(static=True, default=False)
     per_wheelset_tables: bool = eqx.field(static=True, default=False)
     hertz_method: str = eqx.field(static=True, default="fast")
+    spin_moment: bool = eqx.field(static=True, default=True)
+    normal_contact: str = eqx.field(static=True, default="constraint")
 
     def __init__(self, params: VehicleParams, contact: ContactTable | Sequence[ContactTable],
                  creep: CreepLaw | None = None, *, config: str = "full", speed_state: bool = False,
-                 gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2):
+                 gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2,
+                 spin_moment: bool = True, normal_contact: str = "constraint"):
         if not isinstance(params, VehicleParams):
             raise TypeError(f"VehicleModel.params must be VehicleParams, got {type(params).__name__}")
         if config not in CONFIGS:
@@ -160,6 +177,13 @@ class VehicleModel(eqx.Module):
         self.speed_state = bool(speed_state)
         self.gauge_irregularity = bool(gauge_irregularity)
         self.hertz_method = hertz_method
+        self.spin_moment = bool(spin_moment)
+        if normal_contact not in NORMAL_CONTACTS:
+            raise ValueError(f"VehicleModel.normal_contact must be one of {NORMAL_CONTACTS}, got {normal_contact!r}")
+        if normal_contact == "elastic" and self.contact.patch is None:
+            raise ValueError("VehicleModel.normal_contact='elastic' needs a contact table with a tabulated patch "
+                             "(N0, q0): use contact.load_rsgeo or contact.tabulate_patch")
+        self.normal_contact = normal_contact
         self.floor_height = jnp.asarray(floor_height, dtype=jnp.result_type(float))
 
     def validate(self) -> "VehicleModel":
@@ -186,8 +210,9 @@ class VehicleModel(eqx.Module):
 
     def _coordinates(self) -> list[tuple[str, str]]:
         coords = []
+        ws = ("y", "z", "phi", "psi") if self.normal_contact == "elastic" else ("y", "psi")
         for i in range(self.n_wheelsets):
-            coords += [(f"wheelset{i}", "y"), (f"wheelset{i}", "psi")]
+            coords += [(f"wheelset{i}", d) for d in ws]
         for j in range(self.n_bogies):
             coords += [(f"frame{j}", d) for d in _BODY_DOFS[self.config]]
         coords += [("carbody", d) for d in _BODY_DOFS[self.config]]
@@ -195,7 +220,9 @@ class VehicleModel(eqx.Module):
 
     @property
     def n_yaw_dampers(self) -> int:
-        return 0 if self.params.yaw_damper is None else 2 * self.n_bogies
+        """Internal force states of the yaw dampers: 2 per bogie for Maxwell elements, else 0."""
+        yd = self.params.yaw_damper
+        return 0 if yd is None or not yd.maxwell else 2 * self.n_bogies
 
     @property
     def n_lateral_maxwell(self) -> int:
@@ -203,7 +230,7 @@ class VehicleModel(eqx.Module):
 
     def _internal(self) -> list[tuple[str, str]]:
         out = []
-        for j in range(self.n_bogies if self.params.yaw_damper is not None else 0):
+        for j in range(self.n_yaw_dampers // 2):
             out += [(f"yaw_damper{j}{side}", "force_kN") for side in ("L", "R")]
         for j in range(self.n_lateral_maxwell):
             out.append((f"lateral_damper{j}", "force_kN"))
@@ -234,7 +261,11 @@ class VehicleModel(eqx.Module):
 
     def equilibrium_state(self, args: RunInputs | None = None) -> Array:
         """The nominal state: zero displacements (the static equilibrium on straight track,
-        preloads balance gravity), zero damper forces; speed and distance from ``args``."""
+        preloads balance gravity), zero damper forces; speed and distance from ``args``.
+
+        With ``normal_contact="elastic"`` it is the rigid-contact position, where each wheel
+        carries the table's N0(0) rather than its share of the weight; the static equilibrium
+        lies a few 1e-8 m away (`jaxrail.stability.equilibrium`)."""
         x = jnp.zeros(self.n_states, dtype=jnp.result_type(float))
         if self.speed_state:
             v0 = jnp.asarray(30.0) if args is None else args.speed_at(0.0)
@@ -288,23 +319,45 @@ class VehicleModel(eqx.Module):
         ts = jax.vmap(args.track)(jnp.atleast_1d(s))
         return {k: jnp.reshape(getattr(ts, k), jnp.shape(s)) for k in names}
 
+    def _evaluate_fields(self, point_type, values: Array, spline_m: Array, y_left: Array, y_right: Array):
+        """Tabulated fields of every wheelset as ``point_type`` tuples: the left wheel's at
+        y_left, the right wheel's at y_right (one spline evaluation, as `ContactTable.at`)."""
+        yg = self.contact.y
+        at = lambda g, v, m, y: point_type(*_evaluate_uniform(g, v, m, jnp.asarray(y, g.dtype)))  # noqa: E731
+        if self.per_wheelset_tables:
+            at = jax.vmap(at)
+        left = at(yg, values, spline_m, y_left)
+        right = left if y_right is y_left else at(yg, values, spline_m, y_right)
+        return left, right
+
     def _contact_at(self, y_left: Array, y_right: Array, values: Array):
         """Contact quantities of every wheelset: left fields at y_left, right at y_right.
 
-        ``values``: the table's interpolated fields stacked once (`prepare`); the same
-        spline evaluation as `ContactTable.at`."""
+        ``values``: the table's interpolated fields stacked once (`prepare`)."""
         tab = self.contact
-        at = lambda yg, v, m, y: ContactPoint(*_evaluate_uniform(yg, v, m, jnp.asarray(y, yg.dtype)))  # noqa: E731
+        cl, cr = self._evaluate_fields(ContactPoint, values, tab.spline_m, y_left, y_right)
         if self.per_wheelset_tables:
-            cl = jax.vmap(at)(tab.y, values, tab.spline_m, y_left)
-            cr = cl if y_right is y_left else jax.vmap(at)(tab.y, values, tab.spline_m, y_right)
             r0l, r0r = tab.r0_left, tab.r0_right
         else:
-            cl = at(tab.y, values, tab.spline_m, y_left)
-            cr = cl if y_right is y_left else at(tab.y, values, tab.spline_m, y_right)
             r0l = jnp.broadcast_to(tab.r0_left, y_left.shape)
             r0r = jnp.broadcast_to(tab.r0_right, y_left.shape)
         return cl, cr, r0l, r0r
+
+    def _patch(self, N: Array, r: Array, curv_w: Array, curv_r: Array, pt):
+        """Semi-axes a, b [m] (n_wheelsets, 2) and the Kalker coefficients (or None).
+
+        From the table's `ContactPatch` when it has one: the tabulated semi-axes scaled by
+        (N/N0)^(1/3) and the tabulated C11, C22, C23, C33; otherwise the Hertz ellipse from
+        the curvatures (Kalker's coefficients then follow from a/b in the creep law)."""
+        cs = self.params.contact
+        if pt is None:
+            hz = hertz_ellipse(N, wheel_radius=r, wheel_curvature=curv_w, rail_curvature=curv_r, E=cs.young,
+                               nu=cs.poisson, method=self.hertz_method)
+            return hz.a, hz.b, None
+        two = _two_wheels(*pt)
+        scale = jnp.cbrt(N / two("normal_load"))
+        kalker = tuple(two(q) for q in ("c11", "c22", "c23", "c33"))
+        return two("a") * scale, two("b") * scale, kalker
 
     def _table_height_at_centre(self) -> Array:
         """Axle height z_table(0) of each wheelset's table: the nominal (zero) height."""
@@ -353,8 +406,16 @@ class VehicleModel(eqx.Module):
         else:
             z_tab, roll_tab = cl.z, cl.roll
         z_tab = z_tab - geo["z0_table"]
-        P = P.at[:nw, 2].set(trw["level"] + y_rel * trw["roll"] + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
-        aux = dict(y_rel=y_rel, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
+        z_rail = trw["level"] + y_rel * trw["roll"]
+        aux = dict(y_rel=y_rel, y_left=yl, y_right=yr, cl=cl, cr=cr, r0l=r0l, r0r=r0r, track_w=trw, track_c=tr0)
+        if self.normal_contact == "elastic":
+            # z, roll are coordinates (absolute, on the rolled rail plane); their departures
+            # from the rigid-contact position give the penetrations
+            P = P.at[:nw, 2].add(z_rail).at[:nw, 3].add(trw["roll"])
+            aux["dz_contact"] = P[:nw, 2] - (z_rail + z_tab)
+            aux["droll_contact"] = P[:nw, 3] - (trw["roll"] + roll_tab)
+        else:
+            P = P.at[:nw, 2].set(z_rail + z_tab).at[:nw, 3].set(trw["roll"] + roll_tab)
         return P, aux
 
     # ================================================================ elements
@@ -474,6 +535,8 @@ class VehicleModel(eqx.Module):
         geo["z0_table"] = self._table_height_at_centre()
         tab = self.contact
         geo["table_values"] = jnp.stack([getattr(tab, k) for k in INTERPOLATED_FIELDS], axis=-2)
+        if tab.patch is not None:
+            geo["patch_values"] = tab.patch.values()
         return geo
 
     def _geometry(self):
@@ -516,7 +579,12 @@ class VehicleModel(eqx.Module):
         rates = []
         n_yd = self.n_yaw_dampers
         f_yaw = None
-        if p.yaw_damper is not None:
+        if p.yaw_damper is not None and not p.yaw_damper.maxwell:    # Kelvin: spring + damper
+            yd = p.yaw_damper.damper
+            F = p.yaw_damper.stiffness * d["yaw"] + bilinear_damper_force(
+                dd["yaw"], yd.damping, yd.unloaded_damping, yd.unload_velocity, sm.damper_velocity)
+            f_yaw = p.yaw_damper_factor.reshape(-1) * F
+        elif p.yaw_damper is not None:
             yd = p.yaw_damper.damper
             F = internal[:n_yd] * _KN
             v_dash = bilinear_damper_velocity(F, yd.damping, yd.unloaded_damping, yd.unload_velocity,
@@ -540,7 +608,7 @@ class VehicleModel(eqx.Module):
         return forces, rate
 
     # ================================================================ wheel/rail
-    def _wheel_rail(self, P, Pdot, W_nc, aux, V, dz_dy, dphi_dy, f_flange_sides):
+    def _wheel_rail(self, P, Pdot, W_nc, aux, V, dz_dy, dphi_dy, f_flange_sides, geo):
         """Contact forces on the wheelsets: pose-space wrench (nw, 6) and WheelRailState.
 
         ``f_flange_sides`` = (left, right) magnitudes [N] of the flange safety spring (already
@@ -567,27 +635,47 @@ class VehicleModel(eqx.Module):
         Omega = V / r0
         M_gyro_x = p.wheelset.spin_inertia * Omega * yaw_rate
         Fz, Fy, Mx = W_nc[:, 2], W_nc[:, 1], W_nc[:, 3] + M_gyro_x
-        rbar = (rl + rr) / 2
-        QL = (-Mx + rbar * Fy + a_r * Fz) / (a_l - a_r)
-        QR = -Fz - QL
-        Q = jnp.stack([QL, QR], axis=1)
-        Qpos = softplus(Q, p.smoothing.load)
         delta = jnp.stack([dl, dr], axis=1)
-        N = Qpos / jnp.cos(delta)
-        # creepages (contact frames x, t, n; n into the wheel)
         r = jnp.stack([rl, rr], axis=1)
         arm = jnp.stack([a_l, a_r], axis=1)
-        xi = 1.0 - r / r0[:, None] - arm * yaw_rate[:, None] / V
-        eta = ((ydot_rel / V - psi_rel)[:, None] + r * roll_rate[:, None] / V) / jnp.cos(delta)
         sgn = jnp.array([-1.0, 1.0], r.dtype)  # n_L = (0, -sin, cos), n_R = (0, +sin, cos)
+        pt = None
+        if self.contact.patch is not None:
+            pt = self._evaluate_fields(PatchPoint, geo["patch_values"], self.contact.patch.spline_m,
+                                       aux["y_left"], aux["y_right"])
+        elastic = self.normal_contact == "elastic"
+        if elastic:
+            phi_t = trw["roll"][:, None]
+            N, normal_wrench = _elastic_normal_loads(_two_wheels(*pt), delta, sgn, phi_t, r, arm,
+                                                     aux["dz_contact"][:, None], aux["droll_contact"][:, None])
+            Q = N * jnp.cos(delta)
+            Qpos = Q
+        else:
+            rbar = (rl + rr) / 2
+            QL = (-Mx + rbar * Fy + a_r * Fz) / (a_l - a_r)
+            QR = -Fz - QL
+            Q = jnp.stack([QL, QR], axis=1)
+            Qpos = softplus(Q, p.smoothing.load)
+            N = Qpos / jnp.cos(delta)
+        # creepages (contact frames x, t, n; n into the wheel)
+        xi = 1.0 - r / r0[:, None] - arm * yaw_rate[:, None] / V
+        if elastic:
+            # slip of the wheel's contact point relative to the rail, projected on the tangent
+            # t = (0, cos d, -sgn sin d): z and roll are free (MODEL.md §4.3)
+            roll_rate_rel = roll_rate - V * trw["roll_ds"]
+            v_y = (ydot_rel - V * psi_rel)[:, None] + r * roll_rate_rel[:, None]
+            v_z = (Pdot[:nw, 2] - V * trw["level_ds"])[:, None] + arm * roll_rate_rel[:, None]
+            eta = (v_y * jnp.cos(delta) - sgn * v_z * jnp.sin(delta)) / V
+        else:
+            eta = ((ydot_rel / V - psi_rel)[:, None] + r * roll_rate[:, None] / V) / jnp.cos(delta)
         spin = (yaw_rate[:, None] * jnp.cos(delta) + sgn * Omega[:, None] * jnp.sin(delta)) / V
         # Hertz ellipse and creep law
         curv_w = jnp.stack([cl.curvature_wheel_left, cr.curvature_wheel_right], axis=1)
         curv_r = jnp.stack([cl.curvature_rail_left, cr.curvature_rail_right], axis=1)
-        hz = hertz_ellipse(N, wheel_radius=r, wheel_curvature=curv_w, rail_curvature=curv_r, E=cs.young,
-                           nu=cs.poisson, method=self.hertz_method)
-        cf = self.creep(creepages=(xi, eta, spin), normal_load=N, a=hz.a, b=hz.b, G=cs.shear_modulus,
-                        nu=cs.poisson, speed=V)
+        a_c, b_c, kalker = self._patch(N, r, curv_w, curv_r, pt)
+        cf = self.creep(creepages=(xi, eta, spin), normal_load=N, a=a_c, b=b_c, G=cs.shear_modulus,
+                        nu=cs.poisson, speed=V, kalker=kalker)
+        Mz = cf.Mz if self.spin_moment else jnp.zeros_like(cf.Mz)
         # wrench on the wheelset about its centre (track frame)
         ty = jnp.cos(delta)
         tz = -sgn * jnp.sin(delta)          # t_L = (0, cos, sin), t_R = (0, cos, -sin)
@@ -597,9 +685,11 @@ class VehicleModel(eqx.Module):
         Fz_w = cf.Fy * tz
         rho_y, rho_z = arm, -r
         Mx_w = rho_y * Fz_w - rho_z * Fy_w
-        My_w = rho_z * Fx_w + cf.Mz * ny
-        Mz_w = -rho_y * Fx_w + cf.Mz * nz
+        My_w = rho_z * Fx_w + Mz * ny
+        Mz_w = -rho_y * Fx_w + Mz * nz
         wrench = jnp.stack([Fx_w.sum(1), Fy_w.sum(1), Fz_w.sum(1), Mx_w.sum(1), My_w.sum(1), Mz_w.sum(1)], axis=1)
+        if elastic:
+            wrench = wrench + normal_wrench
         # gyroscopic moments of the spinning wheelset (workless)
         wrench = wrench.at[:, 3].add(M_gyro_x).at[:, 5].add(-p.wheelset.spin_inertia * Omega * roll_rate)
         # lateral wheel/rail force on the wheel (track frame): normal + creep.  The total
@@ -610,19 +700,22 @@ class VehicleModel(eqx.Module):
         # the creep forces' own vertical and roll parts included (the tangent planes are
         # tilted by the contact angles), so those reach Y through the constraint as well.
         Yn_split = -Qpos * jnp.tan(delta) * jnp.array([1.0, -1.0], r.dtype)
-        Yn_total = (Fz + Fz_w.sum(1)) * dz_dy + (Mx + Mx_w.sum(1)) * dphi_dy
-        corr = (Yn_total - Yn_split.sum(1)) / 2
+        if elastic:       # the normal forces are explicit: no constraint correction
+            corr = jnp.zeros_like(Yn_split[:, 0])
+        else:
+            Yn_total = (Fz + Fz_w.sum(1)) * dz_dy + (Mx + Mx_w.sum(1)) * dphi_dy
+            corr = (Yn_total - Yn_split.sum(1)) / 2
         # the flange safety spring is a rail force on the flanging wheel (left for y_rel > 0)
         Y_flange = -jnp.stack([f_flange_sides[0], -f_flange_sides[1]], axis=1)
         Y_h = Yn_split + corr[:, None] + Fy_w + Y_flange
         # report Y in the (rolled) rail plane, as measured: Y = Y_h cos(phi_t) + Q sin(phi_t)
         phi_t = trw["roll"][:, None]
         Y = Y_h * jnp.cos(phi_t) + Qpos * jnp.sin(phi_t)
-        wr = WheelRailState(Q=Q, Y=Y, N=N, xi=xi, eta=eta, spin=spin, Fx=cf.Fx, Fy=cf.Fy, Mz=cf.Mz,
+        wr = WheelRailState(Q=Q, Y=Y, N=N, xi=xi, eta=eta, spin=spin, Fx=cf.Fx, Fy=cf.Fy, Mz=Mz,
                             contact_angle=delta,
                             wheel_contact=jnp.stack([cl.wheel_contact_left, cr.wheel_contact_right], axis=1),
                             rail_contact=jnp.stack([cl.rail_contact_left, cr.rail_contact_right], axis=1),
-                            a=hz.a, b=hz.b, wear_number=cf.wear_number, y_rel=y_rel)
+                            a=a_c, b=b_c, wear_number=cf.wear_number, y_rel=y_rel)
         return wrench, wr
 
     # ================================================================ rhs
@@ -671,7 +764,8 @@ class VehicleModel(eqx.Module):
         # constraint slopes dz/dy, dphi/dy of every wheelset (each pose depends on its own y)
         e_y = jnp.zeros_like(q).at[self.layout.select(body_kind="wheelset", dof="y", kind="position")].set(1.0)
         slopes = pose_jvp(e_y, jnp.zeros_like(s))
-        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3], f_flange_sides)
+        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3], f_flange_sides,
+                                      geo)
         W = W_nc.at[:nw].add(wrench)
         # map pose-space forces to the coordinates (constraint included)
         (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, jnp.zeros_like(s)), q)(W)
@@ -751,6 +845,9 @@ class VehicleModel(eqx.Module):
 
         Relative to the nominal state.  Exact for the conservative part of the model: with
         creep and damping removed it is constant along trajectories (straight, ideal track)."""
+        if self.normal_contact == "elastic":
+            raise ValueError("VehicleModel.energy: not available with normal_contact='elastic' (the contact "
+                             "potential is not modelled)")
         p = self.params
         q, qd, internal = self._split(x)
         geo = self.prepare()
@@ -775,7 +872,9 @@ class VehicleModel(eqx.Module):
         cs = p.contact
         e += jnp.sum(cs.flange_stiffness * dead_band_potential(aux["y_rel"], cs.flange_clearance, sm.clearance))
         n_yd = self.n_yaw_dampers
-        if p.yaw_damper is not None:
+        if p.yaw_damper is not None and not p.yaw_damper.maxwell:
+            e += jnp.sum(p.yaw_damper_factor.reshape(-1) * 0.5 * p.yaw_damper.stiffness * d["yaw"] ** 2)
+        elif p.yaw_damper is not None:
             F = internal[:n_yd] * _KN
             e += jnp.sum(p.yaw_damper_factor.reshape(-1) * 0.5 * F ** 2 / p.yaw_damper.damper.series_stiffness)
         if se.lateral_damper_maxwell:
@@ -784,3 +883,29 @@ class VehicleModel(eqx.Module):
         mass = geo["inertia"][bi, pi]
         e += 0.5 * jnp.sum(mass * qd ** 2)
         return e
+
+
+def _two_wheels(pl: PatchPoint, pr: PatchPoint):
+    """``q -> (n_wheelsets, 2)`` array of a patch quantity, [left, right]."""
+    return lambda q: jnp.stack([getattr(pl, f"{q}_left"), getattr(pr, f"{q}_right")], axis=1)
+
+
+def _elastic_normal_loads(two, delta, sgn, phi_t, r, arm, dz, droll):
+    """Normal loads [N] (nw, 2) and their wrench on the wheelsets (nw, 6), elastic contact.
+
+    The wheel's contact point at rho = (0, arm, -r) (rail-plane frame, rolled by the track
+    roll phi_t) moves by (0, -droll rho_z, dz + droll rho_y) when the wheelset leaves its
+    rigid-contact position by dz [m] (up) and droll [rad]; the penetration grows by
+    dq = -n . that displacement, n = (0, sgn sin(delta - sgn phi_t), cos(delta - sgn phi_t))
+    the contact normal (rail to wheel), and N = N0 (1 + dq/q0)^1.5 (Hertz; MODEL.md §4.2),
+    with 1 + dq/q0 floored smoothly at 0 (loss of contact; softplus of width 1e-3)."""
+    ang = delta - sgn * phi_t
+    ny, nz = sgn * jnp.sin(ang), jnp.cos(ang)
+    c, s = jnp.cos(phi_t), jnp.sin(phi_t)
+    rho_y, rho_z = arm * c + r * s, arm * s - r * c
+    dq = -(ny * (-droll * rho_z) + nz * (dz + droll * rho_y))
+    N = two("normal_load") * softplus(1.0 + dq / two("penetration"), 1e-3) ** 1.5
+    Fy, Fz = N * ny, N * nz
+    Mx = rho_y * Fz - rho_z * Fy
+    zero = jnp.zeros_like(Fy[:, 0])
+    return N, jnp.stack([zero, Fy.sum(1), Fz.sum(1), Mx.sum(1), zero, zero], axis=1)
