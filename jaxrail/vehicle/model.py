@@ -355,7 +355,8 @@ class VehicleModel(eqx.Module):
                                nu=cs.poisson, method=self.hertz_method)
             return hz.a, hz.b, None
         two = _two_wheels(*pt)
-        scale = jnp.cbrt(N / two("normal_load"))
+        # the load floored as hertz_ellipse floors it (softplus, 1e-3 N): a, b > 0 on a lifted wheel
+        scale = jnp.cbrt(softplus(N, 1e-3) / two("normal_load"))
         kalker = tuple(two(q) for q in ("c11", "c22", "c23", "c33"))
         return two("a") * scale, two("b") * scale, kalker
 
