@@ -120,8 +120,9 @@ def test_gradient_every_parameter_leaf_vs_central_fd():
     r0, g = st.critical_speed_gradient(m, bracket=BRACKET)
     v0 = float(r0.speed)
     assert bool(r0.converged) and abs(v0 - float(CS(m).speed)) <= 1e-10 * v0
-    flat, treedef = jax.tree_util.tree_flatten_with_path(m)
-    gflat = jax.tree_util.tree_leaves(g, is_leaf=lambda x: x is None)
+    none_leaf = lambda x: x is None  # noqa: E731  (None fields, e.g. a table without a patch, align with g's Nones)
+    flat, treedef = jax.tree_util.tree_flatten_with_path(m, is_leaf=none_leaf)
+    gflat = jax.tree_util.tree_leaves(g, is_leaf=none_leaf)
     assert len(gflat) == len(flat)
     leaves = [x for _, x in flat]
     worst, n_checked, n_zero = 0.0, 0, 0
@@ -152,7 +153,7 @@ def test_gradient_every_parameter_leaf_vs_central_fd():
     _, dtab = jax.jvp(lambda l: ContactTable.from_conicity(l, r0=R0, name="linear conicity"),
                       (jnp.asarray(0.18),), (jnp.asarray(1.0),))
     dv_dlam = sum(float(jnp.vdot(a, b)) for a, b in zip(
-        jax.tree_util.tree_leaves(g.contact, is_leaf=lambda x: x is None), jax.tree_util.tree_leaves(dtab))
+        jax.tree_util.tree_leaves(g.contact, is_leaf=none_leaf), jax.tree_util.tree_leaves(dtab, is_leaf=none_leaf))
         if a is not None and eqx.is_inexact_array(b))
     h = 1e-5 * 0.18
     fd = (float(CS_FD(car(0.18 + h)).speed) - float(CS_FD(car(0.18 - h)).speed)) / (2 * h)
