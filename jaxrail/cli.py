@@ -497,8 +497,11 @@ def critical_speed_cmd(
         # other caller of the same model and options
         g = st.critical_speed_gradient(model, threshold=threshold, bracket=(lo, hi))[1].params
         rows = []
-        for (path, gi), (_, x) in zip(jax.tree_util.tree_flatten_with_path(g)[0],
-                                      jax.tree_util.tree_flatten_with_path(model.params)[0]):
+        none_leaf = lambda v: v is None  # noqa: E731  (keeps g's and params' leaves aligned)
+        for (path, gi), (_, x) in zip(jax.tree_util.tree_flatten_with_path(g, is_leaf=none_leaf)[0],
+                                      jax.tree_util.tree_flatten_with_path(model.params, is_leaf=none_leaf)[0]):
+            if gi is None or x is None:
+                continue
             gi, x = np.ravel(np.asarray(gi)), np.ravel(np.asarray(x))
             for k in range(gi.size):
                 name = jax.tree_util.keystr(path) + (f"[{k}]" if gi.size > 1 else "")
