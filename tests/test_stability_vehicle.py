@@ -6,11 +6,13 @@ eigenvalue margin of the exact Jacobian (NumPy eigenvalues), central finite diff
 of the critical speed itself.  Each function is compiled once (the model is an argument),
 so the module's cost is compilation.
 
-CI time of this module on the 2-core machine: 543 s measured at load average 6.5 (three
-agents and a benchmark sharing the 2 cores): the gradient test 386 s (compiling `jax.grad`
-of the critical speed, then 190 critical speeds for the differences), the first bisection
-test 79 s (compiling `critical_speed`), the first test 64 s (compiling `linearize`); the
-runs themselves take < 10 s.  Over the 4-minute budget at that load; not measured idle.
+The critical speed and its gradient are the library's own programs (`critical_speed`,
+`critical_speed_gradient`) with the options of the README's `critical-speed --grad`
+command, so the gradient compiled by tests/test_readme.py is read from the session's
+persistent cache here.  Measured on the 2-core machine: the gradient test 386 s at load
+6.5 when it compiled its own `jax.grad` lambda; 94 s with the cached program at load ~2
+(110 s with the fresh-clone CI's cache, the central differences' jitted critical speed
+included).
 """
 
 from __future__ import annotations
