@@ -132,10 +132,12 @@ def _gauge_point(rail: CubicSpline, depth: float) -> Array:
     k = jnp.max(jnp.where(below, jnp.arange(x.shape[0]), 0))
     # refine between knot k and k+1 by Newton on z(u) + depth = 0
     u = x[k] + (x[k + 1] - x[k]) * (-depth - z[k]) / (z[k + 1] - z[k])
-    for _ in range(4):
+
+    def newton(_, u):
         val, d1, _ = rail.evaluate(u)
-        u = u - (val + depth) / d1
-    return u
+        return u - (val + depth) / d1
+
+    return jax.lax.fori_loop(0, 4, newton, u)   # a loop, not 4 unrolled spline evaluations
 
 
 def _gap(side: _Side, s: Array, y: Array, phi: Array, h: Array, zw: Array | None = None) -> tuple[Array, Array]:
@@ -163,10 +165,21 @@ def _gap_and_slope(side: _Side, s: Array, y: Array, phi: Array, h: Array) -> tup
     return g, dg
 
 
+def _pair_map(fn, left: _Side, right: _Side, args_left: tuple, args_right: tuple):
+    """``(fn(left, *args_left), fn(right, *args_right))``, as one ``vmap`` over the stacked
+    sides when both have the same shapes (one wheel and one rail profile, or a pair with
+    equal point counts), so the program holds one copy of ``fn`` instead of two."""
+    shapes = lambda t: jax.tree.map(lambda a: (jnp.shape(a), jnp.result_type(a)), t)  # noqa: E731
+    if jax.tree.structure(left) != jax.tree.structure(right) or shapes(left) != shapes(right):
+        return fn(left, *args_left), fn(right, *args_right)
+    stack = lambda a, b: jnp.stack(jnp.broadcast_arrays(a, b))  # noqa: E731
+    out = jax.vmap(fn)(jax.tree.map(stack, left, right), *map(stack, args_left, args_right))
+    return jax.tree.map(lambda o: o[0], out), jax.tree.map(lambda o: o[1], out)
+
+
 def _residual(v: Array, y: Array, left: _Side, right: _Side, with_roll: bool = True) -> Array:
     sl, sr, phi, h = v[0], v[1], v[2], v[3]
-    gl, dgl = _gap_and_slope(left, sl, y, phi, h)
-    gr, dgr = _gap_and_slope(right, sr, -y, -phi, h)
+    (gl, dgl), (gr, dgr) = _pair_map(_gap_and_slope, left, right, (sl, y, phi, h), (sr, -y, -phi, h))
     if with_roll:
         return jnp.stack([dgl, dgr, gl, gr])
     # level wheelset (EN 15302 Annex E convention): φ = 0, each side at its own minimum gap
@@ -248,6 +261,19 @@ def _side_contact(side: _Side, y: Array, phi: Array, sep: float, step: float, lo
     return g, s_c, dg_dphi, gap2, jnp.abs(dg)
 
 
+def _rtsafe_step(phi, lo, hi, dx_old, f, df, xtol):
+    """One rtsafe update from f(φ) and f'(φ): (next φ, lo, hi, step, converged)."""
+    neg = f < 0
+    lo, hi = jnp.where(neg, phi, lo), jnp.where(neg, hi, phi)
+    dx = f / df
+    newton = phi - dx
+    use_newton = (jnp.isfinite(newton) & (newton >= lo) & (newton <= hi)
+                  & (jnp.abs(2.0 * dx) <= jnp.abs(dx_old)))
+    done = use_newton & (jnp.abs(dx) <= xtol)
+    return (jnp.where(use_newton, newton, 0.5 * (lo + hi)), lo, hi,
+            jnp.where(use_newton, dx, 0.5 * (hi - lo)), done)
+
+
 def _rtsafe_roll(f_and_df, phi0: Array, iterations: int, bracket: float) -> Array:
     """Root of the increasing roll equation f(φ) = 0 by rtsafe (Numerical Recipes §9.4).
 
@@ -269,15 +295,8 @@ def _rtsafe_roll(f_and_df, phi0: Array, iterations: int, bracket: float) -> Arra
     def body(state):
         phi, lo, hi, dx_old, k, _ = state
         f, df = f_and_df(phi)
-        neg = f < 0
-        lo, hi = jnp.where(neg, phi, lo), jnp.where(neg, hi, phi)
-        dx = f / df
-        newton = phi - dx
-        use_newton = (jnp.isfinite(newton) & (newton >= lo) & (newton <= hi)
-                      & (jnp.abs(2.0 * dx) <= jnp.abs(dx_old)))
-        done = use_newton & (jnp.abs(dx) <= xtol)
-        return (jnp.where(use_newton, newton, 0.5 * (lo + hi)), lo, hi,
-                jnp.where(use_newton, dx, 0.5 * (hi - lo)), k + 1, done)
+        phi, lo, hi, dx, done = _rtsafe_step(phi, lo, hi, dx_old, f, df, xtol)
+        return phi, lo, hi, dx, k + 1, done
 
     def cond(state):
         return (state[4] < iterations) & ~state[5]
@@ -321,14 +340,15 @@ def _solve_one_smooth(y: Array, left: _Side, right: _Side, *, iterations: int, e
     yc = sg(y)
     left_c, right_c = jax.tree.map(sg, left), jax.tree.map(sg, right)
 
+    soft = lambda side, yy, pp: _soft_side(side, yy, pp, eps)  # noqa: E731
+
     def f_and_df(phi, lt, rt, yy):
-        gl, _, dl = _soft_side(lt, yy, phi, eps)
-        gr, _, dr = _soft_side(rt, -yy, -phi, eps)
+        (gl, _, dl), (gr, _, dr) = _pair_map(soft, lt, rt, (yy, phi), (-yy, -phi))
         return gl - gr, dl + dr
 
     if with_roll:
-        gl0 = _soft_side(left_c, yc, jnp.zeros((), y.dtype), eps)[0]
-        gr0 = _soft_side(right_c, -yc, jnp.zeros((), y.dtype), eps)[0]
+        zero = jnp.zeros((), y.dtype)
+        (gl0, _, _), (gr0, _, _) = _pair_map(soft, left_c, right_c, (yc, zero), (-yc, zero))
         phi0 = (gr0 - gl0) / (left_c.yw + right_c.yw)
 
         phi = sg(_rtsafe_roll(lambda p: f_and_df(p, left_c, right_c, yc), phi0, iterations, roll_bracket))
@@ -338,10 +358,52 @@ def _solve_one_smooth(y: Array, left: _Side, right: _Side, *, iterations: int, e
     else:
         phi = jnp.zeros((), y.dtype)
         res = jnp.zeros((), y.dtype)
-    gl, sl, _ = _soft_side(left, y, phi, eps)
-    _, sr, _ = _soft_side(right, -y, -phi, eps)
+    (gl, sl, _), (_, sr, _) = _pair_map(soft, left, right, (y, phi), (-y, -phi))
     v = jnp.stack([sl, sr, phi, -gl])
     return v, jnp.full((), jnp.inf, y.dtype), jnp.full((), jnp.inf, y.dtype), res
+
+
+def _both_sides(left: _Side, right: _Side, y: Array, sep: float, step: float):
+    """``phi -> (left contact, right contact)`` of `_side_contact` (the right side mirrored),
+    the two searches as one (`_pair_map`)."""
+    search = lambda side, yy, pp: _side_contact(side, yy, pp, sep, step)  # noqa: E731
+    return lambda phi: _pair_map(search, left, right, (y, phi), (-y, -phi))
+
+
+def _roll_solve(sides, yw_sum: Array, zero: Array, iterations: int, bracket: float):
+    """The roll φ of f(φ) = G_L(φ) − G_R(−φ) = 0, and both sides' contacts at it.
+
+    The same sequence of evaluations as a first-order estimate from ``sides(0)``, then
+    `_rtsafe_roll` on ``f``, then ``sides`` at the root -- but as one ``while_loop``
+    whose body evaluates ``sides`` once (stage 0: at φ = 0, giving the estimate
+    φ0 = (G_R − G_L)/(Y_L + Y_R), since dG_L/dφ ≈ +Y_L and dG_R/dφ ≈ −Y_R; stage 1: the
+    rtsafe iterations; stage 2: the contacts at the root), so the contact search is
+    compiled once rather than three times.
+    """
+    dtype = jnp.result_type(zero)
+    xtol = 16.0 * jnp.finfo(dtype).eps
+    contacts0 = jax.eval_shape(sides, zero)
+    blank = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), contacts0)
+
+    def body(state):
+        phi, lo, hi, dx_old, k, stage, _ = state
+        cl, cr = contacts = sides(phi)
+        f, df = cl[0] - cr[0], cl[2] + cr[2]
+        # stage 0: the first-order estimate and the rtsafe bracket around it
+        phi0 = (cr[0] - cl[0]) / yw_sum
+        # stage 1: one rtsafe step (as in `_rtsafe_roll`)
+        phi1, lo1, hi1, dx1, done = _rtsafe_step(phi, lo, hi, dx_old, f, df, xtol)
+        k1 = k + 1
+        stage1 = jnp.where(done | (k1 >= iterations), 2, 1).astype(jnp.int32)
+        first, rtsafe = stage == 0, stage == 1
+        pick = lambda a, b, c: jnp.where(first, a, jnp.where(rtsafe, b, c))  # noqa: E731
+        return (pick(phi0, phi1, phi), pick(phi0 - bracket, lo1, lo), pick(phi0 + bracket, hi1, hi),
+                pick(jnp.asarray(4.0 * bracket, dtype), dx1, dx_old), pick(k, k1, k),
+                pick(1 if iterations > 0 else 2, stage1, 3).astype(jnp.int32), contacts)
+
+    init = (zero, zero, zero, zero, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), blank)
+    phi, *_, (cl, cr) = jax.lax.while_loop(lambda s: s[5] < 3, body, init)
+    return phi, cl, cr
 
 
 def _solve_one(y: Array, left: _Side, right: _Side, *, iterations: int, sep: float, step: float,
@@ -359,29 +421,20 @@ def _solve_one(y: Array, left: _Side, right: _Side, *, iterations: int, sep: flo
     sg = jax.lax.stop_gradient
     yc = sg(y)
     left_c, right_c = jax.tree.map(sg, left), jax.tree.map(sg, right)
-
-    def sides(phi):
-        return (_side_contact(left_c, yc, phi, sep, step), _side_contact(right_c, -yc, -phi, sep, step))
+    sides = _both_sides(left_c, right_c, yc, sep, step)
 
     if with_roll:
-        cl, cr = sides(jnp.zeros((), y.dtype))
-        phi0 = (cr[0] - cl[0]) / (left_c.yw + right_c.yw)   # dG_L/dφ ≈ +Yw, dG_R/dφ ≈ −Yw
-
-        def f_and_df(phi):
-            cl, cr = sides(phi)
-            return cl[0] - cr[0], cl[2] + cr[2]   # f and d/dφ [G_L(φ) − G_R(−φ)]
-
-        phi = _rtsafe_roll(f_and_df, phi0, iterations, roll_bracket)
+        phi, cl, cr = _roll_solve(sides, (left_c.yw + right_c.yw), jnp.zeros((), y.dtype), iterations,
+                                  roll_bracket)
     else:
         phi = jnp.zeros((), y.dtype)
-    cl, cr = sides(phi)
+        cl, cr = sides(phi)
     h = -cl[0]
     v = jnp.stack([cl[1], cr[1], phi, h])
     v0 = sg(v)
     v = v0
     # one differentiable Newton step: exact implicit derivative at convergence
-    J = jax.jacfwd(_residual)(v, y, left, right, with_roll)
-    F = _residual(v, y, left, right, with_roll)
+    J, F = jax.jacfwd(lambda vv: (lambda r: (r, r))(_residual(vv, y, left, right, with_roll)), has_aux=True)(v)
     dv = solve_small(J, F)
     v = v - dv
     # converged: the polish step was small (same branch) and the system is satisfied after it
