@@ -25,24 +25,30 @@ Several processes (``jaxrail.parallel.initialize()`` or ``jax.distributed.initia
 on every process, the same program and the same inputs on every process; see
 docs/parallel.md): the chunks are shared out among the processes, round robin over the
 chunks still to evaluate, and each process evaluates its chunks on its own devices (the
-members of ``devices`` it holds; a chunk never spans processes, so there is no
-communication while chunks run and a slow chunk delays no other process).  Then every
-process receives every chunk it does not hold (one ``multihost_utils.process_allgather``),
-so every process returns the whole population, with the same statuses, padding and chunk
-order as one process.  ``chunk_size`` is rounded up to a multiple of the devices per
-process (the least common multiple where processes hold different numbers).  The
-processes agree on the chunks through JAX's distributed key-value store, which also
+members of ``devices`` it holds).  A chunk never spans processes, so nothing crosses the
+network while chunks run and a slow chunk holds up no other process (a chunk split across
+hosts would wait, chunk by chunk, for its slowest host and gather every chunk); and a
+chunk file is written whole by the process that evaluated it.  At the end every process
+receives the chunks it does not hold (one ``multihost_utils.process_allgather``), so every
+process returns the whole population, with the same statuses, padding and chunk order as
+one process.  ``chunk_size`` is rounded up to a multiple of the devices per process (the
+least common multiple where processes hold different numbers); choose it so that there
+are at least as many chunks as processes.
+
+The processes agree on the chunks through JAX's distributed key-value store, which also
 carries failures: an exception in one process (an unreadable checkpoint, a mismatched
-population) is raised in the others as a ``RuntimeError`` naming that process, and a
-process that exits before the gather (``sys.exit``, an uncaught exception, the end of
-its script) is reported by the others within a fraction of a second.  A process that dies
-without exiting (``SIGKILL``, a lost host) stops sending heartbeats; JAX's coordination
-service then terminates the others with "detected fatal errors ... another task died"
-after ``heartbeat_timeout_seconds`` (`initialize`, JAX's default 100 s), never a hang.
+population) is raised in the others as a `PeerError` (a ``RuntimeError``) naming that
+process and its exception, and a process that exits before the gather (``sys.exit``, an
+uncaught exception, the end of its script) is reported by the others within a fraction of
+a second.  A process that dies without exiting (``SIGKILL``, a lost host) stops sending
+heartbeats; JAX's coordination service then stops the others ("Terminating process
+because the JAX distributed service detected fatal errors ... another task died") after
+``heartbeat_timeout_seconds`` (`initialize`; JAX's default 100 s), never a hang.  A process
+that is alive but never reaches the call (a different program) is not detected.
 
 Resumable runs: ``checkpoint=directory`` writes every finished chunk to
-``directory/chunk_00000.npz`` … (atomically; with several processes each process writes the chunks it
-evaluates, and every process the same manifest) beside a manifest that
+``directory/chunk_00000.npz`` … (atomically; with several processes each process writes
+the chunks it evaluates, and every process the same manifest) beside a manifest that
 fingerprints the run: population size, chunk size and a SHA-256 over ``fn``, ``shared``
 and ``members`` -- their tree structure, static fields and options by value, arrays by
 dtype, shape and content, and callables (``fn``, ``where=``, objectives) by qualified
@@ -51,9 +57,10 @@ name, code (byte code, constants, names) and closure values -- plus the optional
 objects with hidden state).  Each chunk file also stores the run fingerprint and its
 chunk index.  Calling again with the same arguments loads the finished chunks and
 evaluates only the missing ones, so a study interrupted after hours resumes where it
-stopped -- with the same number of processes or another (a chunk found by one
-process is not evaluated again; with a directory that not every host sees, the process
-that holds it sends it to the others).  Refused with a ``ValueError`` naming the path: a directory that holds a
+stopped -- with the same number of processes or another (the fingerprint does not depend
+on the process count; a chunk that one process finds is not evaluated again, and with a
+directory that not every host sees, the lowest-numbered process that holds it sends it to
+the others).  Refused with a ``ValueError`` naming the path: a directory that holds a
 different run, chunk files without ``manifest.json``, a chunk of another run or with
 another index, and an unreadable (truncated, corrupt) chunk file -- delete that file
 to recompute its chunk, or the directory to start over.
@@ -82,7 +89,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-__all__ = ["population_map", "leading_size", "initialize", "layout"]
+__all__ = ["population_map", "leading_size", "initialize", "layout", "plan_chunks", "PeerError"]
 
 
 def leading_size(tree, name: str = "members") -> int:
@@ -445,11 +452,14 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
             field), never raise.
         shared: pytree seen by every member (arrays are replicated).
         members: pytree whose array leaves carry the population axis (size B).
-        chunk_size: members per chunk (default: all of them); rounded up to a multiple of
-            the device count.  A population smaller than ``chunk_size`` runs as one chunk
+        chunk_size: members per chunk (default: all of them; with several processes an
+            equal share per process); rounded up to a multiple of the devices per process
+            (a chunk runs on the devices of one process).  A population smaller than ``chunk_size`` runs as one chunk
             of its own size (a new shape compiles again) unless ``pad_to_chunk``.
-        devices: devices to shard over (default ``jax.devices()``).
-        progress: print one line per chunk to stderr (members done, elapsed, rate).
+        devices: devices to shard over (default ``jax.devices()``: every device of every
+            process).
+        progress: print one line per chunk to stderr (members done, elapsed, rate); with
+            several processes each process prints the chunks it loads or evaluates.
         label, unit: for the progress line; ``unit = (name, weight)`` reports
             ``weight × members`` per second (e.g. ``("member*sim-s", t_final)``).
         pad_to_chunk: pad a smaller population up to ``chunk_size`` (copies of its last
@@ -463,7 +473,12 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
             callables whose identity the code hash cannot see).
 
     Returns:
-        ``fn``'s output with a leading axis B, as NumPy arrays on the host.
+        ``fn``'s output with a leading axis B, as NumPy arrays on the host (in every
+        process).
+
+    Raises:
+        PeerError: with several processes, when another process failed in this call (its
+            exception is named), exited before it or was lost (see the module docstring).
     """
     n = leading_size(members)
     devices = list(jax.devices() if devices is None else devices)
@@ -471,7 +486,8 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
         raise ValueError(f"{label}: devices is empty")
     by_process = _devices_by_process(devices)
     per_process = math.lcm(*(len(v) for v in by_process.values()))
-    chunk = n if chunk_size is None else int(chunk_size)
+    chunk = (n if len(by_process) == 1 or jax.process_count() == 1 else -(-n // len(by_process))) \
+        if chunk_size is None else int(chunk_size)
     if chunk < 1:
         raise ValueError(f"{label}: chunk_size must be >= 1, got {chunk_size}")
     chunk = -(-(chunk if pad_to_chunk else min(chunk, n)) // per_process) * per_process

@@ -18,10 +18,10 @@ multiple of the device count by repeating the last member) run one after the oth
 are copied to host memory, so populations larger than device memory work; every chunk
 has the same shape, so there is one compilation.
 
-Multi-host (``jax.distributed.initialize()`` on every process, same program and the same
-inputs on every process): the mesh spans ``jax.devices()`` of all hosts, chunk inputs are
-built with ``jax.make_array_from_callback`` and results gathered with
-``multihost_utils.process_allgather``, so every process returns the whole population.
+Several processes or hosts (`jaxrail.parallel.initialize()` on every process, the same
+program and the same inputs on every process; docs/parallel.md): the chunks are shared out
+among the processes, each evaluates its chunks on its own devices, and every process
+returns the whole population (`jaxrail.parallel.population_map`).
 """
 
 from __future__ import annotations
@@ -106,8 +106,8 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
             Reuse the same ``where`` object to reuse the compilation.
         x0: initial state(s) ((n_states,) shared or (B, n_states) with ``x0_batched``).
         chunk_size: members per chunk; rounded up to a multiple of the device count.
-            Default: on CPU `CPU_MEMBERS_PER_DEVICE` (128) per device, elsewhere the whole
-            population.  Measured on 2 CPU devices (full high-speed car, 1024 members):
+            Default: on CPU `CPU_MEMBERS_PER_DEVICE` (128) per device of a process,
+            elsewhere the whole population (an equal share per process with several).  Measured on 2 CPU devices (full high-speed car, 1024 members):
             61 design·sim-s/s with 128 per device against 53 with 64 and 48 unchunked
             (large per-device batches fall out of the caches).
         pad_to_chunk: pad a population smaller than ``chunk_size`` up to it (copies of the
@@ -149,8 +149,9 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
         raise ValueError(f"simulate_batch: chunk_size must be >= 1, got {chunk_size}")
     if chunk_size is None:
         devs = jax.devices() if devices is None else list(devices)
-        if devs[0].platform == "cpu":
-            chunk_size = CPU_MEMBERS_PER_DEVICE * len(devs)
+        if devs[0].platform == "cpu":     # per process: with several processes a chunk runs in one of them
+            chunk_size = CPU_MEMBERS_PER_DEVICE * max(1, max(sum(d.process_index == p for d in devs)
+                                                             for p in {d.process_index for d in devs}))
     return population_map(_member, shared, bat, chunk_size=chunk_size, devices=devices, progress=progress,
                           label="simulate_batch", unit=("member*sim-s", float(t_final)), pad_to_chunk=pad_to_chunk,
                           checkpoint=checkpoint)
