@@ -263,12 +263,12 @@ class _Rendezvous:
         delay = 1e-3
         while True:
             got = self._dir(f"{self.prefix}/{stage}/")
+            if len(got) == self.n:       # complete: a peer's later error is met at a later point
+                return got
             errors = {p: m for p, m in self._dir(f"{self.prefix}/error/").items() if p != self.me}
             if errors:
                 p, msg = min(errors.items())
                 raise PeerError(f"{self.label}: process {p} of {self.n} failed: {msg}")
-            if len(got) == self.n:
-                return got
             gone = sorted(p for p in self._dir(_EXITED) if p not in got)
             if gone:
                 raise PeerError(f"{self.label}: process(es) {gone} of {self.n} exited before reaching this "
@@ -558,12 +558,18 @@ def _map_processes(by_process, *, fn, shared, members, n, chunk, n_chunks, ck, p
                 leaves = ck.load(k)
                 if leaves is not None:
                     stored[k] = leaves
-        info = json.dumps({"members": n, "chunk_size": chunk, "chunks": n_chunks, "have": sorted(stored)})
+        device_ids = {str(p): [int(d.id) for d in ds] for p, ds in by_process.items()}
+        info = json.dumps({"members": n, "chunk_size": chunk, "chunks": n_chunks, "devices": device_ids,
+                           "have": sorted(stored)})
         infos = {p: json.loads(v) for p, v in rv.exchange("start", info).items()}
         shapes = {p: (v["members"], v["chunk_size"], v["chunks"]) for p, v in infos.items()}
         if len(set(shapes.values())) != 1:
             raise ValueError(f"{label}: the processes disagree on the population (members, chunk_size, chunks) "
                              f"= {shapes}; every process must call it with the same inputs")
+        if any(v["devices"] != device_ids for v in infos.values()):
+            raise ValueError(f"{label}: the processes were given different devices "
+                             f"({ {p: v['devices'] for p, v in infos.items()} }); give every process the same "
+                             f"global list (the default jax.devices()), not its jax.local_devices()")
         everywhere, source = plan_chunks(n_chunks, {p: set(v["have"]) for p, v in infos.items()},
                                          list(by_process))
         template = _template(fn, shared, _slice(members, 0, min(chunk, n), chunk))

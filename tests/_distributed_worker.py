@@ -9,7 +9,8 @@ JAX_NUM_PROCESSES=1 it runs alone).  Scenarios:
 
 * ``equal``: `population_map` of a cheap function, `simulate_batch` of a single wheelset
   and `critical_speed_batch` of a restrained bogie; every process writes what it got to
-  ``OUT_DIR/equal_<process>.npz``.
+  ``OUT_DIR/equal_<process>.npz``; then `population_map` with each process's own
+  devices only, which prints ``DEVICES-ERROR <message>``.
 * ``checkpoint``: `population_map` of the cheap function with ``checkpoint=``, progress
   lines on stderr; the process whose id is in JAXRAIL_TEST_DIE_IN dies (``os._exit``,
   no clean-up) while it evaluates member `DIE_AT`; results in
@@ -105,6 +106,11 @@ def main(argv):
     print("LAYOUT", line, flush=True)
     if scenario == "equal":
         np.savez(os.path.join(out_dir, f"equal_{me}.npz"), **run_equal())
+        shared, members = cheap_members(CHEAP_N)
+        try:      # each process's own devices only: refused in every process
+            population_map(cheap, shared, members, chunk_size=CHEAP_CHUNK, devices=jax.local_devices())
+        except ValueError as e:
+            print("DEVICES-ERROR", e, flush=True)
     elif scenario == "checkpoint":
         np.savez(os.path.join(out_dir, f"checkpoint_{me}.npz"), **run_checkpoint(argv[2]))
     elif scenario == "early":

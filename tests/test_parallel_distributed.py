@@ -89,7 +89,8 @@ def _assert_same(got: dict, ref: dict, tol: float = 1e-12):
 
 def test_two_processes_equal_one_process(tmp_path):
     """population_map, simulate_batch and critical_speed_batch over 2 processes x 1 device:
-    every process returns the whole population, equal to the one-process run."""
+    every process returns the whole population, equal to the one-process run; processes
+    given their own devices only are refused (in each of them)."""
     procs = _spawn("equal", 2, tmp_path)
     ref = worker.run_equal()          # meanwhile, in this process (one process)
     res = _wait(procs)
@@ -98,6 +99,7 @@ def test_two_processes_equal_one_process(tmp_path):
         assert f"LAYOUT jaxrail: process {i}/2 on " in so and "1 cpu device(s) here" in so and "2 in all" in so
         with np.load(tmp_path / f"equal_{i}.npz") as z:
             _assert_same(dict(z), ref)
+        assert "DEVICES-ERROR population_map: the processes were given different devices" in so
     assert ref["pm_y"].shape == (worker.CHEAP_N, 3) and ref["pm_status"].tolist() == [0] * 7 + [1] * 4
     assert ref["sim_ys"].shape[0] == 5 and ref["sim_status"].tolist() == [0] * 5
     assert ref["cs_speed"].shape == (5,) and np.all(np.isfinite(ref["cs_speed"]))
