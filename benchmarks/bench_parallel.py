@@ -10,7 +10,9 @@ inherits the other's compilation).  Each layout calls `simulate_batch` once to c
 times, timed (each after a barrier in the 2-process layout); a call's wall time is that of
 its slowest process, gather included, and the best call is kept (the machine is shared).  Throughput = designs x simulated seconds
 per wall second.  Keys: throughput_1proc, throughput_2proc, ratio_2proc_vs_1proc; the
-two layouts' results are compared (largest difference of the saved signals).  The machine
+two layouts' results are compared (largest difference of the saved signals).  A third
+row, 1 process x 1 device (key throughput_1proc_1dev; ``--no-single-device`` skips it),
+tells how much either layout gains from the second core.  The machine
 load (os.getloadavg) is recorded at the start and the end.
 
     python benchmarks/bench_parallel.py [--quick] [--batch 256] [--t-sim 0.5]
@@ -110,6 +112,8 @@ def main():
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--t-sim", type=float, default=None)
     ap.add_argument("--repeat", type=int, default=3, help="timed calls per layout (the best is kept)")
+    ap.add_argument("--no-single-device", dest="single_device", action="store_false",
+                    help="skip the reference row 1 process x 1 device")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     t_sim = a.t_sim or (0.1 if a.quick else 0.5)
@@ -122,6 +126,10 @@ def main():
           f"load {res['loadavg_start'][0]:.2f}", flush=True)
     one = _layout(1, 2, a.batch, t_sim, a.repeat)
     two = _layout(2, 1, a.batch, t_sim, a.repeat)
+    single = _layout(1, 1, a.batch, t_sim, a.repeat) if a.single_device else None
+    if single is not None:
+        single.pop("ay_members")
+        res.update(one_device=single, throughput_1proc_1dev=single["throughput"])
     res.update(one_process=one, two_processes=two, throughput_1proc=one["throughput"],
                throughput_2proc=two["throughput"], ratio_2proc_vs_1proc=two["throughput"] / one["throughput"])
     import numpy as np
@@ -129,7 +137,8 @@ def main():
                                                                 - np.asarray(two["ay_members"]))))
     res["loadavg_end"] = os.getloadavg()
     print(f"{'layout':>24s} {'wall [s]':>9s} {'first call [s]':>15s} {'design*sim-s/s':>15s} {'ok':>5s}")
-    for name, r in (("1 process x 2 devices", one), ("2 processes x 1 device", two)):
+    rows = [("1 process x 2 devices", one), ("2 processes x 1 device", two)]
+    for name, r in rows + ([("1 process x 1 device", single)] if single else []):
         print(f"{name:>24s} {r['wall_s']:9.2f} {r['first_call_s']:15.2f} {r['throughput']:15.2f} {r['ok']:5d}")
     print(f"ratio 2 processes / 1 process: {res['ratio_2proc_vs_1proc']:.3f}; largest difference of the saved "
           f"signals {res['max_abs_diff_ay_1proc_vs_2proc']:.1e}; load {res['loadavg_start'][0]:.2f} -> "
