@@ -10,6 +10,11 @@ On an n-core CPU machine start Python with
 ``XLA_FLAGS=--xla_force_host_platform_device_count=n`` to use every core (the LAPACK
 calls and Newton loops of `critical_speed` run single-threaded per device); measured on
 the 2-core machine: 1.4–1.7× the single-device throughput (benchmarks/bench_stability.py).
+
+Several processes or hosts (`jaxrail.parallel.initialize()` first, the same program on
+every process): the chunks are shared out among the processes and every process returns
+the whole population (`jaxrail.parallel.population_map`, docs/parallel.md); keep
+``chunk_size`` small enough that every process gets chunks.
 """
 
 from __future__ import annotations
