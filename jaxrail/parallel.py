@@ -492,15 +492,17 @@ def population_map(fn: Callable[[Any, Any], Any], shared: Any, members: Any, *, 
         raise ValueError(f"{label}: chunk_size must be >= 1, got {chunk_size}")
     chunk = -(-(chunk if pad_to_chunk else min(chunk, n)) // per_process) * per_process
     n_chunks = -(-n // chunk)
+    rv = _Rendezvous(label) if jax.process_count() > 1 else None
     ck = None
     if checkpoint is not None:
-        ck = _Checkpoint(checkpoint, {"version": 2, "members": n, "chunk_size": chunk, "chunks": n_chunks,
-                                      "run_id": run_id, "fingerprint": _fingerprint(fn, shared, members, run_id)},
-                         label)
+        with rv.reporting() if rv is not None else contextlib.nullcontext():   # a bad directory: every process raises
+            ck = _Checkpoint(checkpoint, {"version": 2, "members": n, "chunk_size": chunk, "chunks": n_chunks,
+                                          "run_id": run_id,
+                                          "fingerprint": _fingerprint(fn, shared, members, run_id)}, label)
     run = dict(fn=fn, shared=shared, members=members, n=n, chunk=chunk, n_chunks=n_chunks, ck=ck,
                progress=progress, label=label, unit=unit, checkpoint=checkpoint)
-    if jax.process_count() > 1:
-        results = _map_processes(by_process, **run)
+    if rv is not None:
+        results = _map_processes(rv, by_process, **run)
     else:
         results = _map_one_process(devices, **run)
     if len(results) == 1:
@@ -541,7 +543,7 @@ def _map_one_process(devices, *, fn, shared, members, n, chunk, n_chunks, ck, pr
     return results
 
 
-def _map_processes(by_process, *, fn, shared, members, n, chunk, n_chunks, ck, progress, label, unit,
+def _map_processes(rv, by_process, *, fn, shared, members, n, chunk, n_chunks, ck, progress, label, unit,
                    checkpoint) -> list:
     """The chunks of a multi-process run, in order: agree on the finished chunks, evaluate
     this process's share on its own devices, then exchange what not every process holds
@@ -550,7 +552,6 @@ def _map_processes(by_process, *, fn, shared, members, n, chunk, n_chunks, ck, p
 
     me, n_proc = jax.process_index(), jax.process_count()
     mine = by_process.get(me, [])
-    rv = _Rendezvous(label)
     with rv.reporting():
         stored: dict[int, list] = {}
         if ck is not None:

@@ -10,7 +10,9 @@ JAX_NUM_PROCESSES=1 it runs alone).  Scenarios:
 * ``equal``: `population_map` of a cheap function, `simulate_batch` of a single wheelset
   and `critical_speed_batch` of a restrained bogie; every process writes what it got to
   ``OUT_DIR/equal_<process>.npz``; then `population_map` with each process's own
-  devices only, which prints ``DEVICES-ERROR <message>``.
+  devices only, which prints ``DEVICES-ERROR <message>``; then one with a checkpoint
+  directory per process, process 1's refused (chunk files without a manifest): it prints
+  ``CK-ERROR ValueError ...`` and process 0 ``CK-ERROR PeerError ...``.
 * ``checkpoint``: `population_map` of the cheap function with ``checkpoint=``, progress
   lines on stderr; the process whose id is in JAXRAIL_TEST_DIE_IN dies (``os._exit``,
   no clean-up) while it evaluates member `DIE_AT`; results in
@@ -111,6 +113,15 @@ def main(argv):
             population_map(cheap, shared, members, chunk_size=CHEAP_CHUNK, devices=jax.local_devices())
         except ValueError as e:
             print("DEVICES-ERROR", e, flush=True)
+        ck_dir = os.path.join(out_dir, f"ck_{me}")      # process 1's directory holds a stray chunk file
+        if me == 1:
+            os.makedirs(ck_dir)
+            with open(os.path.join(ck_dir, "chunk_00000.npz"), "wb") as f:
+                f.write(b"not a chunk")
+        try:
+            population_map(cheap, shared, members, chunk_size=CHEAP_CHUNK, checkpoint=ck_dir)
+        except (ValueError, PeerError) as e:
+            print("CK-ERROR", type(e).__name__, e, flush=True)
     elif scenario == "checkpoint":
         np.savez(os.path.join(out_dir, f"checkpoint_{me}.npz"), **run_checkpoint(argv[2]))
     elif scenario == "early":

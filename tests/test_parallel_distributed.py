@@ -90,7 +90,8 @@ def _assert_same(got: dict, ref: dict, tol: float = 1e-12):
 def test_two_processes_equal_one_process(tmp_path):
     """population_map, simulate_batch and critical_speed_batch over 2 processes x 1 device:
     every process returns the whole population, equal to the one-process run; processes
-    given their own devices only are refused (in each of them)."""
+    given their own devices only are refused (in each of them), and a checkpoint refused
+    in process 1 only is reported in process 0 as a PeerError naming it."""
     procs = _spawn("equal", 2, tmp_path)
     ref = worker.run_equal()          # meanwhile, in this process (one process)
     res = _wait(procs)
@@ -100,6 +101,10 @@ def test_two_processes_equal_one_process(tmp_path):
         with np.load(tmp_path / f"equal_{i}.npz") as z:
             _assert_same(dict(z), ref)
         assert "DEVICES-ERROR population_map: the processes were given different devices" in so
+        ck_line = [ln for ln in so.splitlines() if ln.startswith("CK-ERROR")][0]
+        assert "holds chunk files but no manifest.json" in ck_line
+        assert ck_line.startswith(["CK-ERROR PeerError population_map: process 1 of 2 failed: ValueError",
+                                   "CK-ERROR ValueError population_map: checkpoint directory"][i])
     assert ref["pm_y"].shape == (worker.CHEAP_N, 3) and ref["pm_status"].tolist() == [0] * 7 + [1] * 4
     assert ref["sim_ys"].shape[0] == 5 and ref["sim_status"].tolist() == [0] * 5
     assert ref["cs_speed"].shape == (5,) and np.all(np.isfinite(ref["cs_speed"]))
