@@ -6,10 +6,10 @@ yaw-damper damping of 256 designs -- on
     1 process  x 2 XLA:CPU devices (XLA_FLAGS=--xla_force_host_platform_device_count=2), and
     2 processes x 1 device each (jaxrail.parallel.initialize on 127.0.0.1, gloo),
 in one run: the script spawns the processes (each a fresh Python, so neither layout
-inherits the other's compilation).  Each layout calls `simulate_batch` once to compile, then ``--repeat`` (3)
-times, timed (each after a barrier in the 2-process layout); a call's wall time is that of
-its slowest process, gather included, and the best call is kept (the machine is shared).  Throughput = designs x simulated seconds
-per wall second.  Keys: throughput_1proc, throughput_2proc, ratio_2proc_vs_1proc; the
+inherits the other's compilation).  Each layout calls `simulate_batch` once to compile,
+then ``--repeat`` (3) times, timed (each after a barrier in the 2-process layout); a
+call's wall time is that of its slowest process, gather included, and the best call is
+kept (the machine is shared).  Throughput = designs x simulated seconds per wall second.  Keys: throughput_1proc, throughput_2proc, ratio_2proc_vs_1proc; the
 two layouts' results are compared (largest difference of the saved signals).  A third
 row, 1 process x 1 device (key throughput_1proc_1dev; ``--no-single-device`` skips it),
 tells how much either layout gains from the second core.  The machine
@@ -120,7 +120,8 @@ def main():
     if a.child:
         _child(a.batch, t_sim, a.repeat)
         return
-    res = dict(batch=a.batch, t_sim=t_sim, repeat=a.repeat, dt=2e-3, cpu_count=os.cpu_count(), loadavg_start=os.getloadavg(),
+    res = dict(batch=a.batch, t_sim=t_sim, repeat=a.repeat, dt=2e-3, cpu_count=os.cpu_count(),
+               loadavg_start=os.getloadavg(),
                model="high_speed_car lateral, Polach, S1002/UIC60, German low, 300 km/h, RK4 2 ms")
     print(f"simulate_batch, lateral car, batch {a.batch}, {t_sim} s simulated per design; "
           f"load {res['loadavg_start'][0]:.2f}", flush=True)

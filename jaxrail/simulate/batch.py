@@ -105,9 +105,10 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
             ``lambda m: (m.params.primary.ky, m.params.yaw_damper.damper.damping)``.
             Reuse the same ``where`` object to reuse the compilation.
         x0: initial state(s) ((n_states,) shared or (B, n_states) with ``x0_batched``).
-        chunk_size: members per chunk; rounded up to a multiple of the device count.
+        chunk_size: members per chunk; rounded up to a multiple of the devices per process.
             Default: on CPU `CPU_MEMBERS_PER_DEVICE` (128) per device of a process,
-            elsewhere the whole population (an equal share per process with several).  Measured on 2 CPU devices (full high-speed car, 1024 members):
+            elsewhere the whole population (an equal share per process with several).
+            Measured on 2 CPU devices (full high-speed car, 1024 members):
             61 design·sim-s/s with 128 per device against 53 with 64 and 48 unchunked
             (large per-device batches fall out of the caches).
         pad_to_chunk: pad a population smaller than ``chunk_size`` up to it (copies of the
