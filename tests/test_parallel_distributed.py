@@ -128,7 +128,7 @@ def test_kill_and_resume_across_processes(tmp_path):
     shared, members = worker.cheap_members(worker.CK_N)
     ref = population_map(worker.cheap, shared, members, chunk_size=worker.CK_CHUNK, devices=jax.devices()[:1])
 
-    hb = 8
+    hb = 12      # seconds; process 0 must finish its three chunks (well under 1 s) before it is stopped
     (rc0, _, se0, t_0), (rc1, _, se1, _) = _wait(_spawn("checkpoint", 2, tmp_path, ck, JAXRAIL_TEST_DIE_IN="1",
                                                         JAXRAIL_TEST_HEARTBEAT=str(hb)))
     assert rc1 == 17 and f"dying at member {worker.DIE_AT}" in se1

@@ -52,8 +52,8 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
         where, values: member i is ``eqx.tree_at(where, model, values[i])`` (``values``: an
             array or pytree of arrays with the population as leading axis).  Reuse the same
             ``where`` object to reuse the compilation.
-        chunk_size: members per chunk (default 200; rounded up to a multiple of the device
-            count).  Smaller chunks bound memory; larger ones amortise the dispatch.
+        chunk_size: members per chunk (default 200; rounded up to a multiple of the devices
+            per process).  Smaller chunks bound memory; larger ones amortise the dispatch.
         pad_to_chunk: pad a smaller population up to ``chunk_size`` (one compilation for
             populations of any size; `jaxrail.parallel.population_map`).
         devices: devices to shard over (default ``jax.devices()``).
