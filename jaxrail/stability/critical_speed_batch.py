@@ -10,6 +10,11 @@ On an n-core CPU machine start Python with
 ``XLA_FLAGS=--xla_force_host_platform_device_count=n`` to use every core (the LAPACK
 calls and Newton loops of `critical_speed` run single-threaded per device); measured on
 the 2-core machine: 1.4–1.7× the single-device throughput (benchmarks/bench_stability.py).
+
+Several processes or hosts (`jaxrail.parallel.initialize()` first, the same program on
+every process): the chunks are shared out among the processes and every process returns
+the whole population (`jaxrail.parallel.population_map`, docs/parallel.md); keep
+``chunk_size`` small enough that every process gets chunks.
 """
 
 from __future__ import annotations
@@ -47,8 +52,8 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
         where, values: member i is ``eqx.tree_at(where, model, values[i])`` (``values``: an
             array or pytree of arrays with the population as leading axis).  Reuse the same
             ``where`` object to reuse the compilation.
-        chunk_size: members per chunk (default 200; rounded up to a multiple of the device
-            count).  Smaller chunks bound memory; larger ones amortise the dispatch.
+        chunk_size: members per chunk (default 200; rounded up to a multiple of the devices
+            per process).  Smaller chunks bound memory; larger ones amortise the dispatch.
         pad_to_chunk: pad a smaller population up to ``chunk_size`` (one compilation for
             populations of any size; `jaxrail.parallel.population_map`).
         devices: devices to shard over (default ``jax.devices()``).
