@@ -6,6 +6,15 @@ their fields -- static ones too --, lists, tuples and dicts) and runs each modul
 ``__check_init__`` of every class in its MRO, so a changed design is checked the same way
 as a new one.  Traced leaves are skipped by the checks themselves (no Python control flow
 on traced values): under ``jit``/``vmap`` callers turn the same conditions into statuses.
+
+`traced_valid(tree)` is that status: it runs the same checks while collecting, for every
+traced leaf, the predicate the eager check would have raised on (`note_traced`), and
+returns their conjunction as a traced boolean (``True`` when every leaf is concrete: those
+were checked eagerly).  The predicates are the strict ones -- finite, and > 0 where the
+field must be strictly positive (masses, inertias, radii, positive stiffnesses), plus the
+convergence of contact tables --; sign bounds of fields that may be zero (dampings,
+stiffnesses >= 0) and interval bounds are checked eagerly only, so central differences
+through a jitted function may step a zero-valued leaf to a small negative value.
 """
 
 from __future__ import annotations
@@ -14,9 +23,10 @@ import dataclasses
 
 import equinox as eqx
 
-__all__ = ["validate", "skip_validation"]
+__all__ = ["validate", "skip_validation", "traced_valid", "note_traced"]
 
 _SKIP = [0]
+_COLLECT: list[list] = []
 
 
 class skip_validation:
@@ -62,3 +72,33 @@ def validate(tree, *, _depth: int = 0, _seen: set | None = None):
             if isinstance(v, (eqx.Module, list, tuple, dict)):
                 validate(v, _depth=_depth + 1, _seen=seen)
     return tree
+
+
+def note_traced(predicate) -> None:
+    """Record the traced ``predicate`` (True where valid) of a check that could not run on a
+    traced leaf; a no-op unless `traced_valid` is collecting."""
+    if _COLLECT:
+        _COLLECT[-1].append(predicate)
+
+
+def traced_valid(tree):
+    """A traced boolean scalar: every check of `validate` (and of ``tree.validate()`` where
+    the tree has one) holds on the traced leaves of ``tree`` (see the module docstring).
+
+    Cheap: a few elementwise comparisons, built once at trace time.  Callers fold it into
+    their status (``INVALID_INPUT``) and NaN the numbers of an invalid member."""
+    import jax.numpy as jnp
+
+    _COLLECT.append([])
+    try:
+        own = getattr(tree, "validate", None)
+        if callable(own) and isinstance(tree, eqx.Module):
+            own()
+        else:
+            validate(tree)
+    finally:
+        preds = _COLLECT.pop()
+    ok = jnp.asarray(True)
+    for p in preds:
+        ok = ok & jnp.all(p)
+    return ok

@@ -159,6 +159,17 @@ def test_simulate_batched_negative_speed_is_flagged_and_nan_run_has_nan_min_load
     assert int(bad.status) == NONFINITE and np.isnan(bad.min_wheel_load) and not bool(bad.contact_lost)
 
 
+_CS_WS = []
+
+
+def _cs_ws_jit():
+    """One jitted critical speed of the single wheelset, shared by the tests (one compile)."""
+    import jaxrail.stability as st
+    if not _CS_WS:
+        _CS_WS.append(jax.jit(lambda mm: st.critical_speed(mm, bracket=(5.0, 400.0))))
+    return _CS_WS[0]
+
+
 def test_critical_speed_failure_status_reports_nan():
     import equinox as eqx
 
@@ -170,7 +181,12 @@ def test_critical_speed_failure_status_reports_nan():
     bad = eqx.tree_at(lambda x: x.ky, m, jnp.asarray(jnp.nan))
     with pytest.raises(ValueError, match="ky must be finite"):   # eager: refused
         st.critical_speed(bad, bracket=(5.0, 400.0))
-    r = jax.jit(lambda mm: st.critical_speed(mm, bracket=(5.0, 400.0)))(bad)   # traced: status 5, NaN
+    cs = _cs_ws_jit()
+    r = cs(bad)     # traced: the parameter fails its check, status 6 (invalid input), NaN
+    assert int(r.status) == st.CS_INVALID_INPUT
+    assert np.isnan(r.speed) and np.isnan(r.frequency)
+    # a valid but overflowing parameter: non-finite state matrix, status 5, NaN
+    r = cs(eqx.tree_at(lambda x: x.f22, m, jnp.asarray(1e308)))
     assert int(r.status) == st.CS_NONFINITE
     assert np.isnan(r.speed) and np.isnan(r.frequency)
 
@@ -271,6 +287,17 @@ def wheel_rail():
     return s1002(), uic60()
 
 
+_CHAR = []
+
+
+def _characterise_jit(table):
+    """`characterise` under one shared jit (one compile for the tests of this module)."""
+    from jaxrail.contact import characterise
+    if not _CHAR:
+        _CHAR.append(jax.jit(characterise))
+    return _CHAR[0](table)
+
+
 def test_geometry_unconverged_nodes_raise_with_count_and_cause(wheel_rail):
     from jaxrail.contact import geometry
     w, r = wheel_rail
@@ -304,7 +331,7 @@ def test_invalid_table_is_refused_by_conicity_characterise_and_vehicle_model(whe
     assert np.isnan(lam)
     d = jax.jit(lambda t: conicity_details(t, 3e-3))(bad)
     assert not bool(d.valid)
-    ch = jax.jit(characterise)(bad)
+    ch = _characterise_jit(bad)
     assert np.isnan(ch.c3) and not bool(ch.valid)
     assert np.isfinite(jax.jit(lambda t: equivalent_conicity(t, 3e-3))(good))
 
@@ -474,3 +501,87 @@ def test_property_loader_refuses_any_fold(tmp_path, turn, back):
     f = _csv(tmp_path / "f.csv", ys, [0.001 * y * y for y in ys])
     with pytest.raises(ValueError, match=rf"line {turn + 3}: the profile folds back|duplicate point"):
         load_profile(f, kind="wheel")
+
+
+# ----------------------------------------------------------------------------- (2, 5) traced parameters
+def test_critical_speed_traced_invalid_parameter_gives_invalid_status():
+    """A negative mass set by eqx.tree_at is refused eagerly; under jit or vmap it gives
+    status CS_INVALID_INPUT (6) with NaN speed and frequency, never "converged, 61.9 m/s"."""
+    import equinox as eqx
+
+    import jaxrail.stability as st
+    from jaxrail.vehicle.idealised import single_wheelset
+    m = single_wheelset()
+    cs = _cs_ws_jit()
+    ok = cs(m)
+    assert int(ok.status) == st.CS_NEWTON and np.isfinite(ok.speed)
+    assert float(ok.speed) == float(st.critical_speed(m, bracket=(5.0, 400.0)).speed)   # jit = eager, bitwise
+    for mass in (-1887.0, 0.0):
+        bad = eqx.tree_at(lambda x: x.mass, m, jnp.asarray(mass))
+        with pytest.raises(ValueError, match="SingleWheelsetModel.mass must be > 0"):
+            st.critical_speed(bad, bracket=(5.0, 400.0))
+        r = cs(bad)
+        assert int(r.status) == st.CS_INVALID_INPUT and not bool(r.converged)
+        assert np.isnan(r.speed) and np.isnan(r.frequency)
+        assert "invalid input" in str(r.message)
+    r = jax.vmap(lambda k: st.critical_speed(eqx.tree_at(lambda x: x.yaw_inertia, m, k), bracket=(5.0, 400.0)))(
+        jnp.asarray([m.yaw_inertia, -1.0]))
+    assert list(np.asarray(r.status)) == [st.CS_NEWTON, st.CS_INVALID_INPUT]
+    np.testing.assert_allclose(float(r.speed[0]), float(ok.speed), rtol=1e-12)
+    assert np.isnan(r.speed[1]) and np.isnan(r.frequency[1])
+
+
+def test_traced_valid_covers_vehicle_model_parameters_and_table():
+    """The traced predicate behind status 6 (critical_speed) and INVALID_INPUT (simulate):
+    strictly positive fields and table convergence; fields that may be zero (dampings) keep
+    their sign check eager only (central differences through jit step them to -h)."""
+    import equinox as eqx
+
+    import jaxrail as jr
+    from jaxrail._validate import traced_valid
+    from jaxrail.contact import ContactTable, KalkerLinear
+    from jaxrail.vehicles import high_speed_car
+    model = jr.VehicleModel(high_speed_car(), ContactTable.from_conicity(0.2, r0=0.43), config="lateral")
+    assert bool(traced_valid(model))                  # concrete leaves: checked eagerly, True
+    f = jax.jit(traced_valid)
+    assert bool(f(model))
+    for where, value in [(lambda q: q.params.wheelset.mass, -1500.0),
+                         (lambda q: q.params.carbody.yaw_inertia, 0.0),
+                         (lambda q: q.params.frame.mass, jnp.nan),
+                         (lambda q: q.params.primary.kx, -1.0),
+                         (lambda q: q.params.yaw_damper.damper.damping, jnp.inf)]:
+        assert not bool(f(eqx.tree_at(where, model, jnp.asarray(value))))
+    assert bool(f(eqx.tree_at(lambda q: q.params.yaw_damper.damper.damping, model, jnp.asarray(-10.0))))
+    unconv = eqx.tree_at(lambda q: q.contact.converged, model, model.contact.converged.at[3].set(False))
+    assert not bool(f(unconv))
+    law = KalkerLinear()
+    assert bool(f(law))
+    assert not bool(f(eqx.tree_at(lambda c: c.kalker_factor, law, jnp.asarray(-1.0))))
+
+
+def test_batched_stiffness_and_table_give_invalid_simulate_status():
+    """Every check of the eager call is a status in a batched call: besides mass and speed,
+    a negative stiffness, a NaN conicity (idealised model)."""
+    import equinox as eqx
+
+    from jaxrail.simulate import INVALID_INPUT, SUCCESS, simulate
+    m = _LoadedWheelset.make()
+    f = jax.vmap(lambda r0: simulate(eqx.tree_at(lambda x: x.r0, m, r0), None, 30.0, 0.05, saveat=0.01,
+                                     outputs=None, save_states=False))
+    sol = f(jnp.asarray([float(m.r0), -0.46, jnp.nan]))
+    assert list(np.asarray(sol.status)) == [SUCCESS, INVALID_INPUT, INVALID_INPUT]
+
+
+def test_characterise_invalid_table_has_invalid_class_under_jit(wheel_rail):
+    from jaxrail.contact import CLASS_INVALID, CONICITY_CLASSES, characterise, conicity_class, geometry
+    w, r = wheel_rail
+    bad = geometry(w, r, n=21, gauge=1.0, allow_unconverged=True)
+    ch = _characterise_jit(bad)
+    assert int(ch.class_code) == CLASS_INVALID and ch.class_name == "invalid" and not bool(ch.valid)
+    for x in (ch.c3, ch.cs3, ch.cg3, ch.polach_per_mm, ch.k_std, ch.lambda_g, ch.min_slope):
+        assert np.isnan(x)
+    assert np.all(np.isnan(ch.lambdas_1to6))
+    # a NaN characteristic never reads as a class ("ML" before)
+    assert int(conicity_class(jnp.nan, 0.2, 0.2)) == CLASS_INVALID
+    assert int(conicity_class(0.2, 0.2, jnp.inf)) == CLASS_INVALID
+    assert CONICITY_CLASSES[int(conicity_class(0.2, 0.2, 0.2))] == "MH"

@@ -8,8 +8,8 @@ Layering inside the package (imports point downward only)::
     wear.py, standard_profiles.py, profile_io.py -> profile.py (Profile)
 """
 
-from jaxrail.contact.conicity import (CONICITY_CLASSES, ConicityCharacteristics, ConicityDetails, characterise,
-                                      conicity_class, conicity_details, conicity_function, conicity_slope,
+from jaxrail.contact.conicity import (CLASS_INVALID, CONICITY_CLASSES, ConicityCharacteristics, ConicityDetails,
+                                      characterise, conicity_class, conicity_details, conicity_function, conicity_slope,
                                       equivalent_conicity, negative_slope, nominal_conicity)
 from jaxrail.contact.creep import (CreepForces, CreepLaw, Fastsim, KalkerLinear, Polach, ShenHedrickElkins,
                                    VermeulenJohnson)
@@ -29,7 +29,7 @@ __all__ = [
     "hollow_wear", "perturb", "hollow_metrics", "hollow_wear_series",
     "geometry", "ContactTable", "ContactPoint", "ContactPatch", "PatchPoint", "load_rsgeo", "tabulate_patch",
     "equivalent_conicity", "conicity_function", "nominal_conicity", "conicity_details", "ConicityDetails",
-    "characterise", "ConicityCharacteristics", "conicity_class", "CONICITY_CLASSES", "conicity_slope",
+    "characterise", "ConicityCharacteristics", "conicity_class", "CONICITY_CLASSES", "CLASS_INVALID", "conicity_slope",
     "negative_slope",
     "hertz_ellipse", "hertz_coefficients", "HertzContact", "elliptic_integrals",
     "kalker_coefficients", "creep_coefficients",

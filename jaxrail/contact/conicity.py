@@ -103,6 +103,7 @@ from jaxrail._spline import CubicSpline
 
 __all__ = [
     "CONICITY_CLASSES",
+    "CLASS_INVALID",
     "ConicityCharacteristics",
     "ConicityDetails",
     "characterise",
@@ -119,6 +120,10 @@ METHODS = ("en15302", "harmonic", "regression")
 INTERPOLATIONS = ("cubic", "pchip")
 #: [Loco-hunting] Table 2 classes, in the order of `ConicityCharacteristics.class_code`.
 CONICITY_CLASSES = ("HH", "HL", "MH", "ML", "LH", "LL")
+#: `ConicityCharacteristics.class_code` of a characterisation that failed (a non-finite
+#: C3, Cs3 or Cg3, e.g. from an unconverged contact table under ``jit``); its
+#: ``class_name`` is ``"invalid"``, never one of `CONICITY_CLASSES`.
+CLASS_INVALID = -1
 
 _A_MIN = 1e-9  # m; smaller amplitudes are evaluated at this one
 _M_TINY = 1e-20  # m; floor of the mean Δr in the Klingel integrand (dead zones)
@@ -559,12 +564,15 @@ def conicity_class(c3: ArrayLike, cs3: ArrayLike, cg3: ArrayLike) -> Array:
 
     First letter from Cs3: H if Cs3 > 1.05·C3, M if 0.95·C3 ≤ Cs3 ≤ 1.05·C3,
     L if Cs3 < 0.95·C3.  Second letter from Cg3: H if Cg3 ≥ C3, else L.
-    Code = 2·(H,M,L → 0,1,2) + (H,L → 0,1): HH=0, HL=1, MH=2, ML=3, LH=4, LL=5.
+    Code = 2·(H,M,L → 0,1,2) + (H,L → 0,1): HH=0, HL=1, MH=2, ML=3, LH=4, LL=5;
+    `CLASS_INVALID` (-1) when C3, Cs3 or Cg3 is not finite (NaN compares false, which
+    would otherwise read as the plausible class "ML").
     """
     c3, cs3, cg3 = jnp.asarray(c3), jnp.asarray(cs3), jnp.asarray(cg3)
     s_idx = jnp.where(cs3 > 1.05 * c3, 0, jnp.where(cs3 < 0.95 * c3, 2, 1))
     g_idx = jnp.where(cg3 >= c3, 0, 1)
-    return (2 * s_idx + g_idx).astype(jnp.int32)
+    finite = jnp.isfinite(c3) & jnp.isfinite(cs3) & jnp.isfinite(cg3)
+    return jnp.where(finite, 2 * s_idx + g_idx, CLASS_INVALID).astype(jnp.int32)
 
 
 class ConicityCharacteristics(eqx.Module):
@@ -575,7 +583,8 @@ class ConicityCharacteristics(eqx.Module):
         cs3: mean of λ(A) for A = 0.5, 0.6, …, 3.0 mm ([Loco-hunting] "below 3 mm").
         cg3: mean of λ(A) for A = 3.0, 3.1, …, 7.0 mm ([Loco-hunting] "3 to 7 mm").
         class_code: [Loco-hunting] Table 2 class, index into `CONICITY_CLASSES`
-            (`class_name` gives the string).
+            (`class_name` gives the string); `CLASS_INVALID` (-1, name ``"invalid"``)
+            for an invalid table or non-finite characteristics.
         lambdas_1to6: λ at A = 1, 2, …, 6 mm (shape (..., 6)).
         polach_per_mm: Polach's UIC 518 nonlinear parameter
             (λ(4 mm) - λ(2 mm))/2, the change of conicity per 1 mm of amplitude
@@ -603,9 +612,10 @@ class ConicityCharacteristics(eqx.Module):
 
     @property
     def class_name(self):
-        """Class string(s) ``"HH"`` … ``"LL"`` (needs concrete values)."""
+        """Class string(s) ``"HH"`` … ``"LL"``, ``"invalid"`` for `CLASS_INVALID` (needs
+        concrete values)."""
         code = np.asarray(self.class_code)
-        names = np.asarray(CONICITY_CLASSES)[code]
+        names = np.asarray(CONICITY_CLASSES + ("invalid",))[np.where(code < 0, len(CONICITY_CLASSES), code)]
         return str(names) if names.ndim == 0 else names
 
 
@@ -655,7 +665,8 @@ def characterise(
         c3=c3,
         cs3=cs3,
         cg3=cg3,
-        class_code=conicity_class(c3, cs3, cg3),
+        class_code=conicity_class(c3, cs3, cg3) if ok is None else jnp.where(
+            ok, conicity_class(c3, cs3, cg3), CLASS_INVALID).astype(jnp.int32),
         lambdas_1to6=l16,
         polach_per_mm=(l4 - l2) / 2,
         k_std=k,

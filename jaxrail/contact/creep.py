@@ -105,6 +105,10 @@ def _positive(name, owner):
             arr = np.asarray(v)
             if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
                 raise ValueError(f"{owner}.{name} must be finite and > 0, got {arr}")
+        else:   # traced: a status through jaxrail._validate.traced_valid
+            from jaxrail._validate import note_traced
+            x = jnp.asarray(v)
+            note_traced(jnp.isfinite(x) & (x > 0))
     return check
 
 

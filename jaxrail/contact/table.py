@@ -446,7 +446,11 @@ class ContactTable(eqx.Module):
 def check_table_converged(table, owner: str, hint: str = "") -> None:
     """Raise a ``ValueError`` when a concrete table has unconverged nodes (name, count, cause)."""
     conv = getattr(table, "converged", None)
-    if conv is None or not _concrete(conv):
+    if conv is None:
+        return
+    if not _concrete(conv):     # traced: a status through jaxrail._validate.traced_valid
+        from jaxrail._validate import note_traced
+        note_traced(conv)
         return
     c = np.asarray(conv)
     bad = int(np.size(c) - np.count_nonzero(c))

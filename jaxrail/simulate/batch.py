@@ -91,7 +91,8 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
                    values: Any = None, stacked_model: bool = False, track_batched: bool = False,
                    speed_batched: bool = False, x0: Any = None, x0_batched: bool = False,
                    chunk_size: int | None = None, pad_to_chunk: bool = False, devices: Sequence | None = None,
-                   progress: bool = False, checkpoint=None, **simulate_kwargs) -> Solution:
+                   progress: bool = False, checkpoint=None, run_id: str | None = None,
+                   **simulate_kwargs) -> Solution:
     """Run a population with `simulate`, sharded across devices and in chunks.
 
     Args:
@@ -117,6 +118,8 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
         progress: print one line per chunk (members done, elapsed, throughput) to stderr.
         checkpoint: a directory that makes the run resumable (finished chunks stored,
             only missing ones evaluated on a repeated call; `jaxrail.parallel.population_map`).
+        run_id: optional name of the run, stored in the checkpoint fingerprint, so two
+            studies sharing a directory never share chunks (`jaxrail.parallel.population_map`).
         **simulate_kwargs: forwarded to `simulate` (solver, dt, saveat, outputs, ...).
 
     Returns:
@@ -153,4 +156,4 @@ def simulate_batch(model, track=None, speed: Any = None, t_final: float | None =
             chunk_size = CPU_MEMBERS_PER_DEVICE * len(devs)
     return population_map(_member, shared, bat, chunk_size=chunk_size, devices=devices, progress=progress,
                           label="simulate_batch", unit=("member*sim-s", float(t_final)), pad_to_chunk=pad_to_chunk,
-                          checkpoint=checkpoint)
+                          checkpoint=checkpoint, run_id=run_id)

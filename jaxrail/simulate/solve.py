@@ -188,24 +188,15 @@ def _save_fn(model, cfg: _Config, kw):
     return fn
 
 
-def _traced_model_ok(model):
-    """The eager checks that matter most, as a traced flag (a batched design with a
-    non-positive mass or an unconverged contact table gets status INVALID_INPUT)."""
-    ok = jnp.asarray(True)
-    params = getattr(model, "params", None)
-    for body in ("wheelset", "frame", "carbody"):
-        b = getattr(params, body, None)
-        for f in ("mass", "roll_inertia", "yaw_inertia"):
-            v = getattr(b, f, None)
-            if v is not None:
-                ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
-    for f in ("mass", "yaw_inertia"):      # idealised models
-        v = getattr(model, f, None)
-        if v is not None and eqx.is_array(v):
-            ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
-    conv = getattr(getattr(model, "contact", None), "converged", None)
-    if conv is not None:
-        ok = ok & jnp.all(conv)
+def _traced_model_ok(model, track=None):
+    """The eager checks as a traced flag (`jaxrail._validate.traced_valid`): a batched or
+    jitted design with a non-positive or non-finite mass, inertia or other strictly
+    positive field, or an unconverged contact table, gets status INVALID_INPUT."""
+    from jaxrail._validate import traced_valid
+
+    ok = traced_valid(model)
+    if track is not None:
+        ok = ok & traced_valid(track)
     return ok
 
 
@@ -360,7 +351,7 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
     else:
         from jaxrail._validate import validate
         validate(model)
-    bad_input = bad_input | ~_traced_model_ok(model)
+    bad_input = bad_input | ~_traced_model_ok(model, track)
     if "s0" in inspect.signature(model.inputs).parameters:
         args = model.inputs(speed, track, s0)
     else:

@@ -12,7 +12,7 @@ Nonlinear stability (limit cycles, continuation, folds, nonlinear critical speed
 Sign convention: damping ratio ζ = −Re λ/|λ| (positive = damped).
 """
 
-from jaxrail.stability.critical_speed import (CS_FALLBACK, CS_NEWTON, CS_NO_CROSSING, CS_NONFINITE,
+from jaxrail.stability.critical_speed import (CS_FALLBACK, CS_INVALID_INPUT, CS_NEWTON, CS_NO_CROSSING, CS_NONFINITE,
                                               CS_NOT_CONVERGED, CS_UNSTABLE_AT_LOWER, LINEARIZATIONS, MIXED_SWEEP_RECHECK,
                                               STATUS,
                                               CriticalSpeed, SpeedExpansion, critical_speed, hopf_margin,
@@ -33,5 +33,5 @@ __all__ = ["equilibrium", "Equilibrium", "linearize", "lateral_indices", "equiva
            "min_damping_ratio", "KINDS", "HUNTING_KINDS", "root_locus", "RootLocus", "track_modes", "thmm",
            "velocity_jump", "with_conicity", "critical_speed", "critical_speed_batch", "critical_speed_gradient", "CriticalSpeed", "hopf_margin", "STATUS",
            "CS_NEWTON", "CS_FALLBACK", "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED",
-           "CS_NONFINITE", "speed_expansion", "SpeedExpansion", "LINEARIZATIONS", "MIXED_SWEEP_RECHECK",
+           "CS_NONFINITE", "CS_INVALID_INPUT", "speed_expansion", "SpeedExpansion", "LINEARIZATIONS", "MIXED_SWEEP_RECHECK",
            "Sparsity", "jacobian_sparsity", "column_colouring"]

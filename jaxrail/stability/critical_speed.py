@@ -44,6 +44,7 @@ import numpy as np
 from jaxtyping import Array, Complex, Float, Int
 
 from jaxrail import _linalg as la
+from jaxrail._validate import traced_valid
 from jaxrail.stability._common import check_model, coordinate_inertia, state_indices
 from jaxrail.stability.linearize import linearize
 from jaxrail.stability.sparsity import Sparsity, column_colouring
@@ -51,16 +52,19 @@ from jaxrail.stability.modes import (KINDS, _energy, _meta, classify, damping_ra
                                      oscillatory)
 
 __all__ = ["CriticalSpeed", "critical_speed", "hopf_margin", "SpeedExpansion", "speed_expansion", "LINEARIZATIONS", "MIXED_SWEEP_RECHECK", "STATUS", "CS_NEWTON", "CS_FALLBACK",
-           "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED", "CS_NONFINITE"]
+           "CS_NO_CROSSING", "CS_UNSTABLE_AT_LOWER", "CS_NOT_CONVERGED", "CS_NONFINITE", "CS_INVALID_INPUT"]
 
-CS_NEWTON, CS_FALLBACK, CS_NO_CROSSING, CS_UNSTABLE_AT_LOWER, CS_NOT_CONVERGED, CS_NONFINITE = range(6)
+(CS_NEWTON, CS_FALLBACK, CS_NO_CROSSING, CS_UNSTABLE_AT_LOWER, CS_NOT_CONVERGED, CS_NONFINITE,
+ CS_INVALID_INPUT) = range(7)
 #: Human-readable status messages, indexed by ``CriticalSpeed.status``.
 STATUS = ("converged (Newton on the Hopf system)",
           "converged (regula-falsi fallback)",
           "no crossing in bracket: damped above the threshold at every sweep speed (speed = upper bracket)",
           "below the threshold already at the lower bracket (speed = lower bracket)",
           "not converged (speed = NaN)",
-          "non-finite state matrix in the sweep")
+          "non-finite state matrix in the sweep",
+          "invalid input (a traced parameter fails a construction check: a mass, inertia or other "
+          "strictly positive field not finite and > 0, or an unconverged contact table; speed = NaN)")
 _NO_MODE = 10.0   # margin reported when no oscillatory mode qualifies
 
 
@@ -69,7 +73,7 @@ class CriticalSpeed(eqx.Module):
 
     Attributes:
         speed: critical speed [m/s] (a bound for statuses 2 and 3, see `STATUS`; NaN for the
-            failure statuses 4 and 5, as is ``frequency``).
+            failure statuses 4, 5 and 6, as is ``frequency``).
             Differentiable w.r.t. every array leaf of the model (zero tangent unless
             converged).
         frequency: damped frequency of the critical mode [Hz].
@@ -701,7 +705,10 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     res = jnp.linalg.norm(exact_Aphi(v_star, phi) - lam_s * phi) / jnp.maximum(jnp.abs(lam_s), 1.0)
     res = jnp.where(jnp.isfinite(res), res, jnp.inf)
     status = jnp.where(converged & (res > res_tol), CS_NOT_CONVERGED, status).astype(jnp.int32)
-    converged = converged & (res <= res_tol)
+    # the construction checks on traced leaves (eager calls raised on them already)
+    valid = traced_valid(model)
+    status = jnp.where(valid, status, CS_INVALID_INPUT).astype(jnp.int32)
+    converged = converged & (res <= res_tol) & valid
 
     # ---- 5. speed derivative and the implicit derivative w.r.t. the model leaves
     wphi = jnp.vdot(w, phi)
@@ -718,8 +725,9 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     # mode label of the critical mode
     e, amp = _energy(lam_s[None], phi[:, None], meta, inertia)
     kcode = classify(lam_s[None], e, amp, meta)[0]
-    # failure statuses (4 not converged, 5 non-finite) report NaN, never a plausible speed
-    failed = (status == CS_NOT_CONVERGED) | (status == CS_NONFINITE)
+    # failure statuses (4 not converged, 5 non-finite, 6 invalid input) report NaN, never a
+    # plausible speed
+    failed = (status == CS_NOT_CONVERGED) | (status == CS_NONFINITE) | (status == CS_INVALID_INPUT)
     speed = jnp.where(failed, jnp.asarray(jnp.nan, speed.dtype), speed)
     freq = jnp.abs(jnp.imag(lam_s)) / (2 * jnp.pi)
     freq = jnp.where(failed, jnp.asarray(jnp.nan, freq.dtype), freq)

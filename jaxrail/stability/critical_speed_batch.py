@@ -38,7 +38,8 @@ def _member(shared, member) -> CriticalSpeed:
 
 def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model: bool = False,
                          chunk_size: int | None = 200, pad_to_chunk: bool = False, devices: Sequence | None = None,
-                         progress: bool = False, checkpoint=None, **critical_speed_kwargs) -> CriticalSpeed:
+                         progress: bool = False, checkpoint=None, run_id: str | None = None,
+                         **critical_speed_kwargs) -> CriticalSpeed:
     """`critical_speed` for every member of a population (each with its own status).
 
     Args:
@@ -55,6 +56,8 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
         progress: one line per chunk on stderr.
         checkpoint: a directory that makes the run resumable (finished chunks stored,
             only missing ones evaluated on a repeated call; `jaxrail.parallel.population_map`).
+        run_id: optional name of the run, stored in the checkpoint fingerprint, so two
+            studies sharing a directory never share chunks (`jaxrail.parallel.population_map`).
         **critical_speed_kwargs: forwarded to `critical_speed` (threshold, bracket, n_sweep,
             states, ...).  ``sparsity`` defaults to ``"auto"``: `jacobian_sparsity` of the
             base model, its random rescalings and the first and last members (one
@@ -101,4 +104,4 @@ def critical_speed_batch(model, *, where=None, values: Any = None, stacked_model
         raise ValueError("critical_speed_batch: keyword arguments must be static (numbers, strings, tuples)")
     return population_map(_member, shared, members, chunk_size=chunk_size, devices=devices, progress=progress,
                           label="critical_speed_batch", unit=("critical speeds", 1.0), pad_to_chunk=pad_to_chunk,
-                          checkpoint=checkpoint)
+                          checkpoint=checkpoint, run_id=run_id)

@@ -26,7 +26,13 @@ def check(owner: str, name: str, value, *, positive: bool = False, nonnegative: 
           finite: bool = True, low: float | None = None, high: float | None = None) -> None:
     """Raise ValueError naming ``owner.name`` when a concrete value violates a bound."""
     v = concrete(value)
-    if v is None or v.dtype == object:
+    if v is None:
+        if finite or positive:      # traced: the strict part of the check becomes a status
+            from jaxrail._validate import note_traced
+            x = jnp.asarray(value)
+            note_traced(jnp.isfinite(x) & (x > 0) if positive else jnp.isfinite(x))
+        return
+    if v.dtype == object:
         return
     if finite and not np.all(np.isfinite(v)):
         raise ValueError(f"{owner}.{name} must be finite, got {v}")

@@ -40,7 +40,9 @@ def _leaf(value: ArrayLike, name: str, owner: str, *, positive: bool = True, all
     x = jnp.asarray(value, dtype=jnp.result_type(float))
     try:
         v = np.asarray(x)
-    except Exception:  # traced under jit/vmap: no check possible
+    except Exception:  # traced under jit/vmap: the strict part becomes a status (traced_valid)
+        from jaxrail._validate import note_traced
+        note_traced(jnp.isfinite(x) & (x > 0) if positive and not allow_zero else jnp.isfinite(x))
         return x
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{owner}.{name} must be finite, got {v}")
