@@ -585,3 +585,30 @@ def test_characterise_invalid_table_has_invalid_class_under_jit(wheel_rail):
     assert int(conicity_class(jnp.nan, 0.2, 0.2)) == CLASS_INVALID
     assert int(conicity_class(0.2, 0.2, jnp.inf)) == CLASS_INVALID
     assert CONICITY_CLASSES[int(conicity_class(0.2, 0.2, 0.2))] == "MH"
+
+
+def test_batch_entry_points_put_run_id_in_the_checkpoint(tmp_path, monkeypatch):
+    """simulate_batch and critical_speed_batch pass run_id to population_map: two runs that
+    differ only in run_id never share a checkpoint directory."""
+    from jaxrail.simulate import SUCCESS, simulate_batch
+    m = _LoadedWheelset.make()
+    one = jax.devices()[:1]
+    run = lambda rid: simulate_batch(m, None, jnp.asarray([20.0, 30.0]), 0.02, speed_batched=True,  # noqa: E731
+                                     saveat=0.01, outputs=None, save_states=False, devices=one,
+                                     checkpoint=tmp_path / "sim", run_id=rid)
+    first = run("study A")
+    assert list(np.asarray(first.status)) == [SUCCESS, SUCCESS]
+    with pytest.raises(ValueError, match="holds a different run"):
+        run("study B")
+    np.testing.assert_array_equal(run("study A").min_wheel_load, first.min_wheel_load)   # same run resumes
+    # critical_speed_batch forwards it too (captured: no need to compile a batched solve here)
+    import sys
+
+    from jaxrail.stability import critical_speed_batch
+    from jaxrail.vehicle.idealised import single_wheelset
+    csb = sys.modules["jaxrail.stability.critical_speed_batch"]    # the module (its name is the function's)
+    seen = {}
+    monkeypatch.setattr(csb, "population_map", lambda *a, **kw: seen.update(kw))
+    critical_speed_batch(single_wheelset(), where=lambda x: x.ky, values=jnp.asarray([1e5, 2e5]),
+                         checkpoint=tmp_path / "cs", run_id="study C", sparsity=None)
+    assert seen["run_id"] == "study C" and seen["checkpoint"] == tmp_path / "cs"
