@@ -612,3 +612,137 @@ def test_batch_entry_points_put_run_id_in_the_checkpoint(tmp_path, monkeypatch):
     critical_speed_batch(single_wheelset(), where=lambda x: x.ky, values=jnp.asarray([1e5, 2e5]),
                          checkpoint=tmp_path / "cs", run_id="study C", sparsity=None)
     assert seen["run_id"] == "study C" and seen["checkpoint"] == tmp_path / "cs"
+
+
+# ----------------------------------------------------------------------------- (6) more properties
+# strictly positive fields of the vehicle parameter classes (path from VehicleParams)
+_POSITIVE_PATHS = ("wheelset__mass", "wheelset__radius", "frame__mass", "frame__pitch_inertia", "frame__cg_height",
+                   "carbody__mass", "carbody__roll_inertia", "carbody__yaw_inertia", "primary__kx", "primary__kz",
+                   "primary__semi_spacing", "secondary__ky", "secondary__semi_spacing",
+                   "secondary__lateral_damper__series_stiffness", "secondary__lateral_damper__unload_velocity",
+                   "secondary__bump_stop__clearance", "yaw_damper__semi_spacing", "yaw_damper__length",
+                   "yaw_damper__damper__height", "contact__young", "contact__shear_modulus",
+                   "contact__flange_clearance", "smoothing__damper_velocity", "smoothing__load", "gravity")
+# fields that may be zero: their sign is checked eagerly only (see traced_valid)
+_NONNEGATIVE_PATHS = ("yaw_damper__damper__damping", "secondary__lateral_damper__damping", "yaw_damper__stiffness")
+_BAD = st_.one_of(st_.floats(max_value=0.0, allow_nan=False, allow_infinity=False), st_.just(np.nan),
+                  st_.just(np.inf), st_.just(-np.inf))
+
+
+def _get_path(obj, path):
+    for p in path.split("__"):
+        obj = getattr(obj, p)
+    return obj
+
+
+@pytest.fixture(scope="module")
+def car_params():
+    from jaxrail.vehicles import high_speed_car
+    return high_speed_car()
+
+
+@pytest.fixture(scope="module")
+def traced_valid_jit():
+    from jaxrail._validate import traced_valid
+    return jax.jit(traced_valid)
+
+
+@_PROP
+@given(path=st_.sampled_from(_POSITIVE_PATHS), value=_BAD)
+def test_property_vehicle_params_invalid_positive_field(car_params, traced_valid_jit, path, value):
+    """Every parameter class: an invalid value of a strictly positive field is refused by
+    replace and validate() (naming the field) and flagged under jit (status 6 / INVALID_INPUT)."""
+    import equinox as eqx
+    field = path.split("__")[-1]
+    with pytest.raises(ValueError, match=rf"\.{field} must be"):
+        car_params.replace(**{path: value})
+    bad = eqx.tree_at(lambda q: _get_path(q, path), car_params, jnp.asarray(value))
+    with pytest.raises(ValueError, match=rf"\.{field} must be"):
+        bad.validate()
+    assert not bool(traced_valid_jit(bad))
+    assert bool(traced_valid_jit(car_params))
+
+
+@_PROP
+@given(path=st_.sampled_from(_NONNEGATIVE_PATHS), value=st_.floats(-1e9, -1e-9))
+def test_property_vehicle_params_negative_nonnegative_field(car_params, path, value):
+    import equinox as eqx
+    field = path.split("__")[-1]
+    with pytest.raises(ValueError, match=rf"\.{field} must be >= 0"):
+        car_params.replace(**{path: value})
+    with pytest.raises(ValueError, match=rf"\.{field} must be >= 0"):
+        eqx.tree_at(lambda q: _get_path(q, path), car_params, jnp.asarray(value)).validate()
+
+
+@_PROP
+@given(law=st_.sampled_from(["KalkerLinear", "Polach", "Fastsim", "ShenHedrickElkins", "VermeulenJohnson"]),
+       value=_BAD)
+def test_property_creep_law_invalid_mu_is_refused_and_flagged(traced_valid_jit, law, value):
+    import equinox as eqx
+
+    from jaxrail import contact
+    cls = getattr(contact, law)
+    with pytest.raises(ValueError, match=rf"{law}.mu must be"):
+        cls(mu=value)
+    assert not bool(traced_valid_jit(eqx.tree_at(lambda c: c.mu, cls(), jnp.asarray(value))))
+
+
+_LAWS_JIT = {}
+
+
+def _law_forces(law, n, xi, eta):
+    from jaxrail import contact
+    if law not in _LAWS_JIT:
+        obj = getattr(contact, law)()
+        _LAWS_JIT[law] = jax.jit(lambda n_, x_, e_: obj((x_, e_, 0.1), normal_load=n_, a=6e-3, b=4e-3))
+    return _LAWS_JIT[law](jnp.asarray(n), jnp.asarray(xi), jnp.asarray(eta))
+
+
+@_PROP
+@given(law=st_.sampled_from(["Polach", "Fastsim", "ShenHedrickElkins", "VermeulenJohnson"]),
+       n_load=st_.floats(-1e6, 0.0), xi=st_.floats(-1e-2, 1e-2), eta=st_.floats(-1e-2, 1e-2))
+def test_property_saturating_laws_no_load_no_force(law, n_load, xi, eta):
+    """Without load a creep law gives no force (the smoothed saturation: below mu * 1e-3 N)."""
+    out = _law_forces(law, n_load, xi, eta)
+    for f in (out.Fx, out.Fy):
+        assert np.isfinite(f) and abs(float(f)) <= 1e-3
+
+
+@_PROP
+@given(n=st_.integers(0, 7), bad=st_.sampled_from(["nan_y", "nan_z", "inf_z", "fold", "dup"]),
+       pos=st_.integers(0, 19))
+def test_property_profile_constructor_refuses_invalid_points(n, bad, pos):
+    from jaxrail.contact import Profile
+    y = np.linspace(-0.06, 0.06, 20)
+    z = 1e-3 * np.sin(20 * y)
+    with pytest.raises(ValueError, match="needs at least 8 points"):
+        Profile(y[:n], z[:n], kind="wheel")
+    if bad == "nan_y":
+        y = y.copy(); y[pos] = np.nan
+        msg = "Profile.y contains non-finite values"
+    elif bad in ("nan_z", "inf_z"):
+        z = z.copy(); z[pos] = np.nan if bad == "nan_z" else np.inf
+        msg = "Profile.z contains non-finite values"
+    else:
+        y = y.copy(); k = max(pos, 1)
+        y[k] = y[k - 1] - (1e-4 if bad == "fold" else 0.0)
+        msg = "Profile.y must be strictly increasing"
+    with pytest.raises(ValueError, match=msg):
+        Profile(y, z, kind="wheel")
+
+
+@settings(max_examples=4, deadline=None)     # eager indices: ~1.6 s per example after the compiles
+@given(pos=st_.integers(0, _N - 1), bad=st_.sampled_from([np.nan, np.inf, -np.inf]), amp=st_.floats(0.1, 5.0))
+def test_property_every_index_fails_a_non_finite_record(pos, bad, amp):
+    """The indices not covered above: no non-finite sample gives a finite value or a pass."""
+    x = _sine(amp, n=_N).at[pos].set(bad)
+    r = six_peak_criterion(x)
+    assert np.isnan(r.value) and not bool(r.passed)
+    r = wheel_unloading(6e4 + 1e3 * x, DT)
+    assert np.isnan(r.value) and not bool(r.passed)
+    r = track_shift_force(1e3 * x, DT, speed=20.0, static_wheel_load=6e4)
+    assert np.isnan(r.value) and not bool(r.passed)
+    r = gbt5599_stability(x, DT, series=True)
+    assert np.isnan(r.value) and not bool(r.passed)
+    assert np.isnan(a_high(x, DT, prefiltered=True))
+    assert np.all(np.isnan(continuous_comfort(x, DT, "y", window=0.5)))
