@@ -746,3 +746,61 @@ def test_property_every_index_fails_a_non_finite_record(pos, bad, amp):
     assert np.isnan(r.value) and not bool(r.passed)
     assert np.isnan(a_high(x, DT, prefiltered=True))
     assert np.all(np.isnan(continuous_comfort(x, DT, "y", window=0.5)))
+
+
+def test_critical_speed_not_converged_reports_nan():
+    """Status 4 (not converged: no Newton step, no fallback step) reports NaN speed and
+    frequency, never the last iterate."""
+    import jaxrail.stability as st
+    from jaxrail.vehicle.idealised import single_wheelset
+    r = st.critical_speed(single_wheelset(), bracket=(5.0, 400.0), newton_steps=0, fallback_steps=0)
+    assert int(r.status) == st.CS_NOT_CONVERGED and not bool(r.converged)
+    assert np.isnan(r.speed) and np.isnan(r.frequency)
+
+
+def test_traced_invalid_speed_or_parameter_in_linearize_modes_equilibrium():
+    """linearize / modes (no status field) give NaN, equilibrium gives status 3 and NaN x,
+    for a traced invalid parameter or speed; the eager calls raise."""
+    import equinox as eqx
+
+    import jaxrail.stability as st
+    from jaxrail.stability.equilibrium import EQ_CONVERGED, EQ_INVALID_INPUT
+    from jaxrail.vehicle.idealised import single_wheelset
+    m = single_wheelset()
+    lin = jax.vmap(lambda v: st.linearize(m, v))(jnp.asarray([30.0, -30.0, jnp.nan]))
+    assert np.all(np.isfinite(lin[0])) and np.all(np.isnan(lin[1])) and np.all(np.isnan(lin[2]))
+    np.testing.assert_array_equal(lin[0], st.linearize(m, 30.0))
+    bad = eqx.tree_at(lambda x: x.mass, m, jnp.asarray(-1887.0))
+    assert np.all(np.isnan(jax.jit(lambda mm: st.linearize(mm, 30.0))(bad)))
+    assert np.isnan(jax.jit(lambda mm: st.min_damping_ratio(mm, 30.0))(bad))
+    with pytest.raises(ValueError, match="mass must be > 0"):
+        st.linearize(bad, 30.0)
+    eq = jax.jit(lambda mm: st.equilibrium(mm, 30.0))
+    assert int(eq(m).status) == EQ_CONVERGED and np.all(np.isfinite(eq(m).x))
+    e = eq(bad)
+    assert int(e.status) == EQ_INVALID_INPUT and np.all(np.isnan(e.x)) and np.isnan(e.residual)
+    with pytest.raises(ValueError, match="speed must be finite and > 0"):
+        st.equilibrium(m, -30.0)
+
+
+def test_simulate_traced_speed_profile_is_checked():
+    from jaxrail.simulate import INVALID_INPUT, SUCCESS, simulate
+    from jaxrail.track import ConstantSpeed
+    m = _LoadedWheelset.make()
+    kw = dict(saveat=0.01, outputs=None, save_states=False)
+    with pytest.raises(ValueError, match="ConstantSpeed.v must be > 0"):
+        ConstantSpeed(-70.0)
+    sol = jax.vmap(lambda v: simulate(m, None, ConstantSpeed(v), 0.05, **kw))(jnp.asarray([30.0, -70.0]))
+    assert list(np.asarray(sol.status)) == [SUCCESS, INVALID_INPUT]
+
+
+def test_optimisers_treat_non_finite_objectives_as_infeasible():
+    from jaxrail.design import nsga2
+
+    def f(u):
+        obj = jnp.stack([u[:, 0], 1.0 - u[:, 0]], axis=1)
+        return jnp.where((u[:, 0] > 0.5)[:, None], jnp.nan, obj)     # a diverged index: NaN
+
+    res = nsga2(f, dimension=2, key=jax.random.key(0), population=8, generations=2)
+    assert res.feasible.any() and np.all(res.pareto_x[:, 0] <= 0.5)
+    assert np.all(np.isfinite(res.pareto_objectives))

@@ -314,7 +314,9 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         # the same check on a traced (batched) speed becomes status INVALID_INPUT
         bad_input = ~(jnp.isfinite(sp) & (sp > 0)) if v is None else jnp.asarray(False)
     else:
-        bad_input = jnp.asarray(False)
+        from jaxrail._validate import traced_valid, validate
+        validate(speed)            # a speed profile changed by eqx.tree_at: the constructor's checks
+        bad_input = ~traced_valid(speed)       # ... and on traced (batched) leaves, INVALID_INPUT
     save_ts = None
     if saveat is None:
         saveat = 0.005

@@ -14,9 +14,11 @@ from jaxtyping import Array, Bool, Float, Int
 
 from jaxrail.stability._common import check_model, check_speed
 
-__all__ = ["Equilibrium", "equilibrium", "EQ_CONVERGED", "EQ_MAX_STEPS", "EQ_NONFINITE"]
+__all__ = ["Equilibrium", "equilibrium", "EQ_CONVERGED", "EQ_MAX_STEPS", "EQ_NONFINITE", "EQ_INVALID_INPUT"]
 
-EQ_CONVERGED, EQ_MAX_STEPS, EQ_NONFINITE = 0, 1, 2
+#: Statuses: converged, step limit reached, non-finite, invalid input (a traced parameter
+#: fails its construction check or the speed is not finite and > 0; x and residual NaN).
+EQ_CONVERGED, EQ_MAX_STEPS, EQ_NONFINITE, EQ_INVALID_INPUT = 0, 1, 2, 3
 
 
 class Equilibrium(eqx.Module):
@@ -28,7 +30,9 @@ class Equilibrium(eqx.Module):
         residual: max |rhs(0, x, args)| at the returned state (units of dx/dt).
         steps: Newton steps taken.
         status: 0 converged, 1 not converged within ``max_steps``, 2 non-finite
-            state or residual (x is then the starting guess).
+            state or residual (x is then the starting guess), 3 invalid input under
+            jit/vmap (a traced parameter fails its construction check or the speed is not
+            finite and > 0; x and residual are NaN).
         converged: ``status == 0``.
     """
 
@@ -82,4 +86,9 @@ def equilibrium(model, speed=None, *, args=None, x0=None, rtol: float = 1e-10, a
     status = jnp.where(~finite, EQ_NONFINITE, jnp.where(ok, EQ_CONVERGED, EQ_MAX_STEPS)).astype(jnp.int32)
     x = jnp.where(finite, x, x0)
     res = jnp.where(finite, res, jnp.inf)
+    from jaxrail.stability.linearize import traced_inputs_ok
+    valid = traced_inputs_ok(model, args)
+    status = jnp.where(valid, status, EQ_INVALID_INPUT).astype(jnp.int32)
+    x = jnp.where(valid, x, jnp.asarray(jnp.nan, x.dtype))
+    res = jnp.where(valid, res, jnp.asarray(jnp.nan, res.dtype))
     return Equilibrium(x=x, residual=res, steps=jnp.asarray(sol.stats["num_steps"]), status=status)

@@ -49,7 +49,9 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
 
     Returns:
         A with shape (m, m), m = number of chosen states, in the layout's order; units
-        [d(x_i)/dt / x_j].  jit-, vmap- and differentiation-safe.
+        [d(x_i)/dt / x_j].  jit-, vmap- and differentiation-safe.  Under jit/vmap a traced
+        parameter that fails its construction check, or a speed that is not finite and
+        > 0, gives an all-NaN A (`modes` and `min_damping_ratio` are then NaN too).
     """
     check_model(model)
     if args is None:
@@ -63,19 +65,36 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
     return _linearize(model, args, x_eq, tuple(int(i) for i in idx))
 
 
+def traced_inputs_ok(model, args):
+    """Traced flag: the model's construction checks hold on its traced leaves
+    (`jaxrail._validate.traced_valid`) and the speed is finite and > 0 (the eager
+    ``check_model``/``check_speed`` raise on concrete values instead)."""
+    from jaxrail._validate import traced_valid
+
+    ok = traced_valid(model)
+    speed_at = getattr(args, "speed_at", None)
+    if callable(speed_at):
+        v = jnp.asarray(speed_at(0.0))
+        ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
+    return ok
+
+
 @eqx.filter_jit
 def _linearize(model, args, x_eq, idx):
     idx = np.asarray(idx, dtype=int)
     x0 = _resolve_x_eq(model, args, x_eq)
     t0 = jnp.zeros((), x0.dtype)
     if idx.size == x0.shape[0]:
-        return jax.jacfwd(lambda x: model.rhs(t0, x, args))(x0)
-    jidx = jnp.asarray(idx)
+        A = jax.jacfwd(lambda x: model.rhs(t0, x, args))(x0)
+    else:
+        jidx = jnp.asarray(idx)
 
-    def sub(xs):
-        return model.rhs(t0, x0.at[jidx].set(xs), args)[jidx]
+        def sub(xs):
+            return model.rhs(t0, x0.at[jidx].set(xs), args)[jidx]
 
-    return jax.jacfwd(sub)(x0[jidx])
+        A = jax.jacfwd(sub)(x0[jidx])
+    # a traced invalid parameter or speed: NaN, never a plausible state matrix
+    return jnp.where(traced_inputs_ok(model, args), A, jnp.asarray(jnp.nan, A.dtype))
 
 
 def lateral_indices(model, speed: float = 50.0) -> np.ndarray:

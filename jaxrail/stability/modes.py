@@ -316,10 +316,13 @@ def min_damping_ratio(model, speed, x_eq=None, *, args=None, states=None, kinds=
 
     The [Li-yaw] objectives ζ_low / ζ_high are this at the two conicities.  The mode
     choice is discrete (no gradient); the value's gradient is the exact eigenvalue
-    derivative of the chosen mode.  Returns 1.0 when no mode qualifies.
+    derivative of the chosen mode.  Returns 1.0 when no mode qualifies, NaN when an
+    eigenvalue is not finite (e.g. a traced invalid parameter or speed: `linearize`), so a
+    failed design never reads as "well damped".
     """
     m = modes(model, speed, x_eq, args=args, states=states)
     ok = m.upper & (jnp.imag(m.eigenvalues) > _OSC_TOL * jnp.abs(m.eigenvalues)) & (m.frequency >= min_frequency)
     if kinds is not None:
         ok = ok & jnp.isin(m.kind_code, jnp.asarray(kind_codes(kinds)))
-    return jnp.min(jnp.where(ok, m.damping_ratio, 1.0))
+    zeta = jnp.min(jnp.where(ok, m.damping_ratio, 1.0))
+    return jnp.where(jnp.all(jnp.isfinite(m.eigenvalues)), zeta, jnp.asarray(jnp.nan, zeta.dtype))

@@ -14,7 +14,19 @@ def is_concrete(*xs) -> bool:
 
 def check(value, name: str, *, positive: bool = False, nonnegative: bool = False, nonzero: bool = False) -> None:
     """Raise ``ValueError`` naming ``name`` if a concrete value is non-finite or violates a sign rule."""
-    if value is None or not is_concrete(value):
+    if value is None:
+        return
+    if not is_concrete(value):     # traced: the strict part becomes a status (jaxrail._validate.traced_valid)
+        import jax.numpy as jnp
+
+        from jaxrail._validate import note_traced
+        x = jnp.asarray(value)
+        ok = jnp.isfinite(x)
+        if positive:
+            ok = ok & (x > 0)
+        if nonzero:
+            ok = ok & (x != 0)
+        note_traced(ok)
         return
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
