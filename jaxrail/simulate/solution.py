@@ -30,7 +30,8 @@ INVALID_INPUT = 6
 STATUS = {SUCCESS: "success", MAX_STEPS: "max steps reached", STEP_SIZE_COLLAPSE: "step-size collapse",
           NONFINITE: "non-finite or diverged state", CONTACT_LOST: "contact lost (wheel lift-off)",
           SOLVER_FAILURE: "solver failure", INVALID_INPUT: "invalid input (speed not finite and > 0, a "
-          "non-positive mass or an unconverged contact table in a batched/traced call)"}
+          "non-positive or non-finite mass, inertia or other strictly positive parameter, or an "
+          "unconverged contact table in a batched/traced call)"}
 
 
 def status_message(status) -> np.ndarray | str:

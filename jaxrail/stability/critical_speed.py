@@ -209,7 +209,8 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
             (the exact-rhs residual), never as a wrong speed.
 
     Returns:
-        `CriticalSpeed` (jit/vmap-safe; a per-design status, never NaN).
+        `CriticalSpeed` (jit/vmap-safe; a per-design status; NaN speed and frequency for
+        the failure statuses 4–6, never a plausible number).
     """
     check_model(model)
     if not 0.0 <= float(threshold) < 1.0:
