@@ -23,7 +23,7 @@ import dataclasses
 
 import equinox as eqx
 
-__all__ = ["validate", "skip_validation", "traced_valid", "note_traced"]
+__all__ = ["validate", "skip_validation", "traced_valid", "note_traced", "has_tracer"]
 
 _SKIP = [0]
 _COLLECT: list[list] = []
@@ -102,3 +102,12 @@ def traced_valid(tree):
     for p in preds:
         ok = ok & jnp.all(p)
     return ok
+
+
+def has_tracer(tree) -> bool:
+    """True when a leaf of ``tree`` is a JAX tracer (under jit/vmap/grad): only then can
+    `traced_valid` be False, so callers skip the gate (and keep their programs unchanged)
+    for concrete inputs, which the eager checks have already validated."""
+    import jax
+
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))

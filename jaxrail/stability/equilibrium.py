@@ -86,9 +86,11 @@ def equilibrium(model, speed=None, *, args=None, x0=None, rtol: float = 1e-10, a
     status = jnp.where(~finite, EQ_NONFINITE, jnp.where(ok, EQ_CONVERGED, EQ_MAX_STEPS)).astype(jnp.int32)
     x = jnp.where(finite, x, x0)
     res = jnp.where(finite, res, jnp.inf)
-    from jaxrail.stability.linearize import traced_inputs_ok
-    valid = traced_inputs_ok(model, args)
-    status = jnp.where(valid, status, EQ_INVALID_INPUT).astype(jnp.int32)
-    x = jnp.where(valid, x, jnp.asarray(jnp.nan, x.dtype))
-    res = jnp.where(valid, res, jnp.asarray(jnp.nan, res.dtype))
+    from jaxrail._validate import has_tracer
+    if has_tracer((model, args)):      # concrete inputs were checked eagerly above
+        from jaxrail.stability.linearize import traced_inputs_ok
+        valid = traced_inputs_ok(model, args)
+        status = jnp.where(valid, status, EQ_INVALID_INPUT).astype(jnp.int32)
+        x = jnp.where(valid, x, jnp.asarray(jnp.nan, x.dtype))
+        res = jnp.where(valid, res, jnp.asarray(jnp.nan, res.dtype))
     return Equilibrium(x=x, residual=res, steps=jnp.asarray(sol.stats["num_steps"]), status=status)

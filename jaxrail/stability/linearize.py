@@ -62,7 +62,8 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
             speed = jnp.asarray(speed, dtype=jnp.result_type(float))   # traced, not static: no recompiles
         args = model.inputs(speed)
     idx = state_indices(model, states)
-    return _linearize(model, args, x_eq, tuple(int(i) for i in idx))
+    # a traced invalid parameter or speed: NaN, never a plausible state matrix
+    return _gate(model, args, _linearize(model, args, x_eq, tuple(int(i) for i in idx)))
 
 
 def traced_inputs_ok(model, args):
@@ -93,8 +94,20 @@ def _linearize(model, args, x_eq, idx):
             return model.rhs(t0, x0.at[jidx].set(xs), args)[jidx]
 
         A = jax.jacfwd(sub)(x0[jidx])
-    # a traced invalid parameter or speed: NaN, never a plausible state matrix
-    return jnp.where(traced_inputs_ok(model, args), A, jnp.asarray(jnp.nan, A.dtype))
+    return A
+
+
+def _gate(model, args, out):
+    """``out`` (an array or a pytree of arrays) with every float leaf NaN where the traced
+    inputs fail `traced_inputs_ok`; unchanged, without any added operation, when the
+    inputs are concrete (checked eagerly), so the programs of valid calls stay the same."""
+    from jaxrail._validate import has_tracer
+
+    if not has_tracer((model, args)):
+        return out
+    ok = traced_inputs_ok(model, args)
+    return jax.tree_util.tree_map(
+        lambda x: jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype)) if eqx.is_inexact_array(x) else x, out)
 
 
 def lateral_indices(model, speed: float = 50.0) -> np.ndarray:

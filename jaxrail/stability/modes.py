@@ -15,7 +15,7 @@ from jaxtyping import Array, Bool, Complex, Float, Int
 
 from jaxrail import _linalg as la
 from jaxrail.stability._common import check_model, check_speed, coordinate_inertia, state_indices
-from jaxrail.stability.linearize import linearize
+from jaxrail.stability.linearize import _linearize, linearize
 
 __all__ = ["Modes", "modes", "eig", "min_damping_ratio", "classify", "KINDS", "HUNTING_KINDS",
            "kind_codes", "damping_ratio", "frequency", "oscillatory"]
@@ -297,13 +297,14 @@ def modes(model, speed, x_eq=None, *, args=None, states=None) -> Modes:
         if isinstance(speed, (int, float, np.ndarray, np.generic)):
             speed = jnp.asarray(speed, dtype=jnp.result_type(float))   # traced, not static: no recompiles
         args = model.inputs(speed)
-    return _modes(model, args, x_eq, tuple(int(i) for i in idx))
+    from jaxrail.stability.linearize import _gate
+    return _gate(model, args, _modes(model, args, x_eq, tuple(int(i) for i in idx)))  # traced invalid: NaN
 
 
 @eqx.filter_jit
 def _modes(model, args, x_eq, idx):
     idx = np.asarray(idx, dtype=int)
-    A = linearize(model, args=args, x_eq=x_eq, states=idx)
+    A = _linearize(model, args, x_eq, tuple(int(i) for i in idx))   # ungated: modes() gates its result
     lam, V = eig(A)
     meta = _meta(model, idx)
     names = tuple(model.layout.names[i] for i in idx)
