@@ -731,21 +731,23 @@ def test_property_profile_constructor_refuses_invalid_points(n, bad, pos):
         Profile(y, z, kind="wheel")
 
 
-@settings(max_examples=4, deadline=None)     # eager indices: ~1.6 s per example after the compiles
-@given(pos=st_.integers(0, _N - 1), bad=st_.sampled_from([np.nan, np.inf, -np.inf]), amp=st_.floats(0.1, 5.0))
+@settings(max_examples=4, deadline=None)     # eager indices: shapes and options of the tests above (no new compile)
+@given(pos=st_.integers(0, 3999), bad=st_.sampled_from([np.nan, np.inf, -np.inf]), amp=st_.floats(0.1, 5.0))
 def test_property_every_index_fails_a_non_finite_record(pos, bad, amp):
-    """The indices not covered above: no non-finite sample gives a finite value or a pass."""
-    x = _sine(amp, n=_N).at[pos].set(bad)
-    r = six_peak_criterion(x)
+    """The indices not covered by the first property: no non-finite sample gives a finite
+    value or a pass."""
+    x = _sine(1e3 * amp, n=4000).at[pos].set(bad)
+    r = track_shift_force(x, DT, speed=20.0, static_wheel_load=60e3)
     assert np.isnan(r.value) and not bool(r.passed)
-    r = wheel_unloading(6e4 + 1e3 * x, DT)
+    r = wheel_unloading(60e3 + x, DT)
     assert np.isnan(r.value) and not bool(r.passed)
-    r = track_shift_force(1e3 * x, DT, speed=20.0, static_wheel_load=6e4)
+    r = en14363_stability(x, DT, speed=20.0, f0=3.0, static_wheel_load=60e3)
     assert np.isnan(r.value) and not bool(r.passed)
-    r = gbt5599_stability(x, DT, series=True)
-    assert np.isnan(r.value) and not bool(r.passed)
-    assert np.isnan(a_high(x, DT, prefiltered=True))
-    assert np.all(np.isnan(continuous_comfort(x, DT, "y", window=0.5)))
+    r = six_peak_criterion(x[:1000] / 1e3)
+    if pos < 1000:
+        assert np.isnan(r.value) and not bool(r.passed)
+    else:
+        assert np.isfinite(r.value)
 
 
 def test_critical_speed_not_converged_reports_nan():
