@@ -197,6 +197,9 @@ def _traced_model_ok(model, track=None):
     ok = traced_valid(model)
     if track is not None:
         ok = ok & traced_valid(track)
+    conv = getattr(getattr(model, "contact", None), "converged", None)   # any model type with a table
+    if conv is not None:
+        ok = ok & jnp.all(conv)
     return ok
 
 
