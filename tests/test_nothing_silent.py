@@ -159,6 +159,17 @@ def test_simulate_batched_negative_speed_is_flagged_and_nan_run_has_nan_min_load
     assert int(bad.status) == NONFINITE and np.isnan(bad.min_wheel_load) and not bool(bad.contact_lost)
 
 
+_CS_WS = []
+
+
+def _cs_ws_jit():
+    """One jitted critical speed of the single wheelset, shared by the tests (one compile)."""
+    import jaxrail.stability as st
+    if not _CS_WS:
+        _CS_WS.append(jax.jit(lambda mm: st.critical_speed(mm, bracket=(5.0, 400.0))))
+    return _CS_WS[0]
+
+
 def test_critical_speed_failure_status_reports_nan():
     import equinox as eqx
 
@@ -170,7 +181,12 @@ def test_critical_speed_failure_status_reports_nan():
     bad = eqx.tree_at(lambda x: x.ky, m, jnp.asarray(jnp.nan))
     with pytest.raises(ValueError, match="ky must be finite"):   # eager: refused
         st.critical_speed(bad, bracket=(5.0, 400.0))
-    r = jax.jit(lambda mm: st.critical_speed(mm, bracket=(5.0, 400.0)))(bad)   # traced: status 5, NaN
+    cs = _cs_ws_jit()
+    r = cs(bad)     # traced: the parameter fails its check, status 6 (invalid input), NaN
+    assert int(r.status) == st.CS_INVALID_INPUT
+    assert np.isnan(r.speed) and np.isnan(r.frequency)
+    # a valid but overflowing parameter: non-finite state matrix, status 5, NaN
+    r = cs(eqx.tree_at(lambda x: x.f22, m, jnp.asarray(1e308)))
     assert int(r.status) == st.CS_NONFINITE
     assert np.isnan(r.speed) and np.isnan(r.frequency)
 
@@ -271,6 +287,17 @@ def wheel_rail():
     return s1002(), uic60()
 
 
+_CHAR = []
+
+
+def _characterise_jit(table):
+    """`characterise` under one shared jit (one compile for the tests of this module)."""
+    from jaxrail.contact import characterise
+    if not _CHAR:
+        _CHAR.append(jax.jit(characterise))
+    return _CHAR[0](table)
+
+
 def test_geometry_unconverged_nodes_raise_with_count_and_cause(wheel_rail):
     from jaxrail.contact import geometry
     w, r = wheel_rail
@@ -304,7 +331,7 @@ def test_invalid_table_is_refused_by_conicity_characterise_and_vehicle_model(whe
     assert np.isnan(lam)
     d = jax.jit(lambda t: conicity_details(t, 3e-3))(bad)
     assert not bool(d.valid)
-    ch = jax.jit(characterise)(bad)
+    ch = _characterise_jit(bad)
     assert np.isnan(ch.c3) and not bool(ch.valid)
     assert np.isfinite(jax.jit(lambda t: equivalent_conicity(t, 3e-3))(good))
 
@@ -474,3 +501,309 @@ def test_property_loader_refuses_any_fold(tmp_path, turn, back):
     f = _csv(tmp_path / "f.csv", ys, [0.001 * y * y for y in ys])
     with pytest.raises(ValueError, match=rf"line {turn + 3}: the profile folds back|duplicate point"):
         load_profile(f, kind="wheel")
+
+
+# ----------------------------------------------------------------------------- (2, 5) traced parameters
+def test_critical_speed_traced_invalid_parameter_gives_invalid_status():
+    """A negative mass set by eqx.tree_at is refused eagerly; under jit or vmap it gives
+    status CS_INVALID_INPUT (6) with NaN speed and frequency, never "converged, 61.9 m/s"."""
+    import equinox as eqx
+
+    import jaxrail.stability as st
+    from jaxrail.vehicle.idealised import single_wheelset
+    m = single_wheelset()
+    cs = _cs_ws_jit()
+    ok = cs(m)
+    assert int(ok.status) == st.CS_NEWTON and np.isfinite(ok.speed)
+    assert float(ok.speed) == float(st.critical_speed(m, bracket=(5.0, 400.0)).speed)   # jit = eager, bitwise
+    for mass in (-1887.0, 0.0):
+        bad = eqx.tree_at(lambda x: x.mass, m, jnp.asarray(mass))
+        with pytest.raises(ValueError, match="SingleWheelsetModel.mass must be > 0"):
+            st.critical_speed(bad, bracket=(5.0, 400.0))
+        r = cs(bad)
+        assert int(r.status) == st.CS_INVALID_INPUT and not bool(r.converged)
+        assert np.isnan(r.speed) and np.isnan(r.frequency)
+        assert "invalid input" in str(r.message)
+    # under vmap (critical_speed_batch) the same flag is per member (checked on the flag
+    # itself: a batched critical-speed compile costs ~20 s here)
+    from jaxrail._validate import traced_valid
+    flags = jax.vmap(lambda k: traced_valid(eqx.tree_at(lambda x: x.yaw_inertia, m, k)))(
+        jnp.asarray([float(m.yaw_inertia), -1.0, jnp.nan]))
+    assert list(np.asarray(flags)) == [True, False, False]
+
+
+def test_traced_valid_covers_vehicle_model_parameters_and_table():
+    """The traced predicate behind status 6 (critical_speed) and INVALID_INPUT (simulate):
+    strictly positive fields and table convergence; fields that may be zero (dampings) keep
+    their sign check eager only (central differences through jit step them to -h)."""
+    import equinox as eqx
+
+    import jaxrail as jr
+    from jaxrail._validate import traced_valid
+    from jaxrail.contact import ContactTable, KalkerLinear
+    from jaxrail.vehicles import high_speed_car
+    model = jr.VehicleModel(high_speed_car(), ContactTable.from_conicity(0.2, r0=0.43), config="lateral")
+    assert bool(traced_valid(model))                  # concrete leaves: checked eagerly, True
+    f = jax.jit(traced_valid)
+    assert bool(f(model))
+    for where, value in [(lambda q: q.params.wheelset.mass, -1500.0),
+                         (lambda q: q.params.carbody.yaw_inertia, 0.0),
+                         (lambda q: q.params.frame.mass, jnp.nan),
+                         (lambda q: q.params.primary.kx, -1.0),
+                         (lambda q: q.params.yaw_damper.damper.damping, jnp.inf)]:
+        assert not bool(f(eqx.tree_at(where, model, jnp.asarray(value))))
+    assert bool(f(eqx.tree_at(lambda q: q.params.yaw_damper.damper.damping, model, jnp.asarray(-10.0))))
+    unconv = eqx.tree_at(lambda q: q.contact.converged, model, model.contact.converged.at[3].set(False))
+    assert not bool(f(unconv))
+    law = KalkerLinear()
+    assert bool(f(law))
+    assert not bool(f(eqx.tree_at(lambda c: c.kalker_factor, law, jnp.asarray(-1.0))))
+
+
+def test_batched_stiffness_and_table_give_invalid_simulate_status():
+    """Every check of the eager call is a status in a batched call: besides mass and speed,
+    a negative stiffness, a NaN conicity (idealised model)."""
+    import equinox as eqx
+
+    from jaxrail.simulate import INVALID_INPUT, SUCCESS, simulate
+    m = _LoadedWheelset.make()
+    f = jax.vmap(lambda r0: simulate(eqx.tree_at(lambda x: x.r0, m, r0), None, 30.0, 0.05, saveat=0.01,
+                                     outputs=None, save_states=False))
+    sol = f(jnp.asarray([float(m.r0), -0.46, jnp.nan]))
+    assert list(np.asarray(sol.status)) == [SUCCESS, INVALID_INPUT, INVALID_INPUT]
+
+
+def test_characterise_invalid_table_has_invalid_class_under_jit(wheel_rail):
+    from jaxrail.contact import CLASS_INVALID, CONICITY_CLASSES, characterise, conicity_class, geometry
+    w, r = wheel_rail
+    bad = geometry(w, r, n=21, gauge=1.0, allow_unconverged=True)
+    ch = _characterise_jit(bad)
+    assert int(ch.class_code) == CLASS_INVALID and ch.class_name == "invalid" and not bool(ch.valid)
+    for x in (ch.c3, ch.cs3, ch.cg3, ch.polach_per_mm, ch.k_std, ch.lambda_g, ch.min_slope):
+        assert np.isnan(x)
+    assert np.all(np.isnan(ch.lambdas_1to6))
+    # a NaN characteristic never reads as a class ("ML" before)
+    assert int(conicity_class(jnp.nan, 0.2, 0.2)) == CLASS_INVALID
+    assert int(conicity_class(0.2, 0.2, jnp.inf)) == CLASS_INVALID
+    assert CONICITY_CLASSES[int(conicity_class(0.2, 0.2, 0.2))] == "MH"
+
+
+def test_batch_entry_points_put_run_id_in_the_checkpoint(tmp_path, monkeypatch):
+    """simulate_batch and critical_speed_batch pass run_id to population_map: two runs that
+    differ only in run_id never share a checkpoint directory."""
+    from jaxrail.simulate import SUCCESS, simulate_batch
+    m = _LoadedWheelset.make()
+    one = jax.devices()[:1]
+    run = lambda rid: simulate_batch(m, None, jnp.asarray([20.0, 30.0]), 0.02, speed_batched=True,  # noqa: E731
+                                     saveat=0.01, outputs=None, save_states=False, devices=one,
+                                     checkpoint=tmp_path / "sim", run_id=rid)
+    first = run("study A")
+    assert list(np.asarray(first.status)) == [SUCCESS, SUCCESS]
+    with pytest.raises(ValueError, match="holds a different run"):
+        run("study B")
+    np.testing.assert_array_equal(run("study A").min_wheel_load, first.min_wheel_load)   # same run resumes
+    # critical_speed_batch forwards it too (captured: no need to compile a batched solve here)
+    import sys
+
+    from jaxrail.stability import critical_speed_batch
+    from jaxrail.vehicle.idealised import single_wheelset
+    csb = sys.modules["jaxrail.stability.critical_speed_batch"]    # the module (its name is the function's)
+    seen = {}
+    monkeypatch.setattr(csb, "population_map", lambda *a, **kw: seen.update(kw))
+    critical_speed_batch(single_wheelset(), where=lambda x: x.ky, values=jnp.asarray([1e5, 2e5]),
+                         checkpoint=tmp_path / "cs", run_id="study C", sparsity=None)
+    assert seen["run_id"] == "study C" and seen["checkpoint"] == tmp_path / "cs"
+
+
+# ----------------------------------------------------------------------------- (6) more properties
+# strictly positive fields of the vehicle parameter classes (path from VehicleParams)
+_POSITIVE_PATHS = ("wheelset__mass", "wheelset__radius", "frame__mass", "frame__pitch_inertia", "frame__cg_height",
+                   "carbody__mass", "carbody__roll_inertia", "carbody__yaw_inertia", "primary__kx", "primary__kz",
+                   "primary__semi_spacing", "secondary__ky", "secondary__semi_spacing",
+                   "secondary__lateral_damper__series_stiffness", "secondary__lateral_damper__unload_velocity",
+                   "secondary__bump_stop__clearance", "yaw_damper__semi_spacing", "yaw_damper__length",
+                   "yaw_damper__damper__height", "contact__young", "contact__shear_modulus",
+                   "contact__flange_clearance", "smoothing__damper_velocity", "smoothing__load", "gravity")
+# fields that may be zero: their sign is checked eagerly only (see traced_valid)
+_NONNEGATIVE_PATHS = ("yaw_damper__damper__damping", "secondary__lateral_damper__damping", "yaw_damper__stiffness")
+_BAD = st_.one_of(st_.floats(max_value=0.0, allow_nan=False, allow_infinity=False), st_.just(np.nan),
+                  st_.just(np.inf), st_.just(-np.inf))
+
+
+def _get_path(obj, path):
+    for p in path.split("__"):
+        obj = getattr(obj, p)
+    return obj
+
+
+@pytest.fixture(scope="module")
+def car_params():
+    from jaxrail.vehicles import high_speed_car
+    return high_speed_car()
+
+
+@pytest.fixture(scope="module")
+def traced_valid_jit():
+    from jaxrail._validate import traced_valid
+    return jax.jit(traced_valid)
+
+
+@_PROP
+@given(path=st_.sampled_from(_POSITIVE_PATHS), value=_BAD)
+def test_property_vehicle_params_invalid_positive_field(car_params, traced_valid_jit, path, value):
+    """Every parameter class: an invalid value of a strictly positive field is refused by
+    replace and validate() (naming the field) and flagged under jit (status 6 / INVALID_INPUT)."""
+    import equinox as eqx
+    field = path.split("__")[-1]
+    with pytest.raises(ValueError, match=rf"\.{field} must be"):
+        car_params.replace(**{path: value})
+    bad = eqx.tree_at(lambda q: _get_path(q, path), car_params, jnp.asarray(value))
+    with pytest.raises(ValueError, match=rf"\.{field} must be"):
+        bad.validate()
+    assert not bool(traced_valid_jit(bad))
+    assert bool(traced_valid_jit(car_params))
+
+
+@_PROP
+@given(path=st_.sampled_from(_NONNEGATIVE_PATHS), value=st_.floats(-1e9, -1e-9))
+def test_property_vehicle_params_negative_nonnegative_field(car_params, path, value):
+    import equinox as eqx
+    field = path.split("__")[-1]
+    with pytest.raises(ValueError, match=rf"\.{field} must be >= 0"):
+        car_params.replace(**{path: value})
+    with pytest.raises(ValueError, match=rf"\.{field} must be >= 0"):
+        eqx.tree_at(lambda q: _get_path(q, path), car_params, jnp.asarray(value)).validate()
+
+
+@_PROP
+@given(law=st_.sampled_from(["KalkerLinear", "Polach", "Fastsim", "ShenHedrickElkins", "VermeulenJohnson"]),
+       value=_BAD)
+def test_property_creep_law_invalid_mu_is_refused_and_flagged(traced_valid_jit, law, value):
+    import equinox as eqx
+
+    from jaxrail import contact
+    cls = getattr(contact, law)
+    with pytest.raises(ValueError, match=rf"{law}.mu must be"):
+        cls(mu=value)
+    assert not bool(traced_valid_jit(eqx.tree_at(lambda c: c.mu, cls(), jnp.asarray(value))))
+
+
+_LAWS_JIT = {}
+
+
+def _law_forces(law, n, xi, eta):
+    from jaxrail import contact
+    if law not in _LAWS_JIT:
+        obj = getattr(contact, law)()
+        _LAWS_JIT[law] = jax.jit(lambda n_, x_, e_: obj((x_, e_, 0.1), normal_load=n_, a=6e-3, b=4e-3))
+    return _LAWS_JIT[law](jnp.asarray(n), jnp.asarray(xi), jnp.asarray(eta))
+
+
+@_PROP
+@given(law=st_.sampled_from(["Polach", "Fastsim", "ShenHedrickElkins", "VermeulenJohnson"]),
+       n_load=st_.floats(-1e6, 0.0), xi=st_.floats(-1e-2, 1e-2), eta=st_.floats(-1e-2, 1e-2))
+def test_property_saturating_laws_no_load_no_force(law, n_load, xi, eta):
+    """Without load a creep law gives no force (the smoothed saturation: below mu * 1e-3 N)."""
+    out = _law_forces(law, n_load, xi, eta)
+    for f in (out.Fx, out.Fy):
+        assert np.isfinite(f) and abs(float(f)) <= 1e-3
+
+
+@_PROP
+@given(n=st_.integers(0, 7), bad=st_.sampled_from(["nan_y", "nan_z", "inf_z", "fold", "dup"]),
+       pos=st_.integers(0, 19))
+def test_property_profile_constructor_refuses_invalid_points(n, bad, pos):
+    from jaxrail.contact import Profile
+    y = np.linspace(-0.06, 0.06, 20)
+    z = 1e-3 * np.sin(20 * y)
+    with pytest.raises(ValueError, match="needs at least 8 points"):
+        Profile(y[:n], z[:n], kind="wheel")
+    if bad == "nan_y":
+        y = y.copy(); y[pos] = np.nan
+        msg = "Profile.y contains non-finite values"
+    elif bad in ("nan_z", "inf_z"):
+        z = z.copy(); z[pos] = np.nan if bad == "nan_z" else np.inf
+        msg = "Profile.z contains non-finite values"
+    else:
+        y = y.copy(); k = max(pos, 1)
+        y[k] = y[k - 1] - (1e-4 if bad == "fold" else 0.0)
+        msg = "Profile.y must be strictly increasing"
+    with pytest.raises(ValueError, match=msg):
+        Profile(y, z, kind="wheel")
+
+
+@settings(max_examples=4, deadline=None)     # eager indices: shapes and options of the tests above (no new compile)
+@given(pos=st_.integers(0, 3999), bad=st_.sampled_from([np.nan, np.inf, -np.inf]), amp=st_.floats(0.1, 5.0))
+def test_property_every_index_fails_a_non_finite_record(pos, bad, amp):
+    """The indices not covered by the first property: no non-finite sample gives a finite
+    value or a pass."""
+    x = _sine(1e3 * amp, n=4000).at[pos].set(bad)
+    r = track_shift_force(x, DT, speed=20.0, static_wheel_load=60e3)
+    assert np.isnan(r.value) and not bool(r.passed)
+    r = wheel_unloading(60e3 + x, DT)
+    assert np.isnan(r.value) and not bool(r.passed)
+    r = en14363_stability(x, DT, speed=20.0, f0=3.0, static_wheel_load=60e3)
+    assert np.isnan(r.value) and not bool(r.passed)
+    r = six_peak_criterion(x[:1000] / 1e3)
+    if pos < 1000:
+        assert np.isnan(r.value) and not bool(r.passed)
+    else:
+        assert np.isfinite(r.value)
+
+
+def test_critical_speed_not_converged_reports_nan():
+    """Status 4 (not converged: no Newton step, no fallback step) reports NaN speed and
+    frequency, never the last iterate."""
+    import jaxrail.stability as st
+    from jaxrail.vehicle.idealised import single_wheelset
+    r = st.critical_speed(single_wheelset(), bracket=(5.0, 400.0), newton_steps=0, fallback_steps=0)
+    assert int(r.status) == st.CS_NOT_CONVERGED and not bool(r.converged)
+    assert np.isnan(r.speed) and np.isnan(r.frequency)
+
+
+def test_traced_invalid_speed_or_parameter_in_linearize_modes_equilibrium():
+    """linearize / modes (no status field) give NaN, equilibrium gives status 3 and NaN x,
+    for a traced invalid parameter or speed; the eager calls raise."""
+    import equinox as eqx
+
+    import jaxrail.stability as st
+    from jaxrail.stability.equilibrium import EQ_CONVERGED, EQ_INVALID_INPUT
+    from jaxrail.vehicle.idealised import single_wheelset
+    m = single_wheelset()
+    lin = jax.vmap(lambda v: st.linearize(m, v))(jnp.asarray([30.0, -30.0, jnp.nan]))
+    assert np.all(np.isfinite(lin[0])) and np.all(np.isnan(lin[1])) and np.all(np.isnan(lin[2]))
+    np.testing.assert_array_equal(lin[0], st.linearize(m, 30.0))
+    bad = eqx.tree_at(lambda x: x.mass, m, jnp.asarray(-1887.0))
+    assert np.all(np.isnan(jax.jit(lambda mm: st.linearize(mm, 30.0))(bad)))
+    assert np.isnan(jax.jit(lambda mm: st.min_damping_ratio(mm, 30.0))(bad))
+    with pytest.raises(ValueError, match="mass must be > 0"):
+        st.linearize(bad, 30.0)
+    eq = jax.jit(lambda mm: st.equilibrium(mm, 30.0))
+    assert int(eq(m).status) == EQ_CONVERGED and np.all(np.isfinite(eq(m).x))
+    e = eq(bad)
+    assert int(e.status) == EQ_INVALID_INPUT and np.all(np.isnan(e.x)) and np.isnan(e.residual)
+    with pytest.raises(ValueError, match="speed must be finite and > 0"):
+        st.equilibrium(m, -30.0)
+
+
+def test_simulate_traced_speed_profile_is_checked():
+    from jaxrail.simulate import INVALID_INPUT, SUCCESS, simulate
+    from jaxrail.track import ConstantSpeed
+    m = _LoadedWheelset.make()
+    kw = dict(saveat=0.01, outputs=None, save_states=False)
+    with pytest.raises(ValueError, match="ConstantSpeed.v must be > 0"):
+        ConstantSpeed(-70.0)
+    sol = jax.vmap(lambda v: simulate(m, None, ConstantSpeed(v), 0.05, **kw))(jnp.asarray([30.0, -70.0]))
+    assert list(np.asarray(sol.status)) == [SUCCESS, INVALID_INPUT]
+
+
+def test_optimisers_treat_non_finite_objectives_as_infeasible():
+    from jaxrail.design import nsga2
+
+    def f(u):
+        obj = jnp.stack([u[:, 0], 1.0 - u[:, 0]], axis=1)
+        return jnp.where((u[:, 0] > 0.5)[:, None], jnp.nan, obj)     # a diverged index: NaN
+
+    res = nsga2(f, dimension=2, key=jax.random.key(0), population=8, generations=2)
+    assert res.feasible.any() and np.all(res.pareto_x[:, 0] <= 0.5)
+    assert np.all(np.isfinite(res.pareto_objectives))

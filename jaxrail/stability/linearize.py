@@ -49,7 +49,9 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
 
     Returns:
         A with shape (m, m), m = number of chosen states, in the layout's order; units
-        [d(x_i)/dt / x_j].  jit-, vmap- and differentiation-safe.
+        [d(x_i)/dt / x_j].  jit-, vmap- and differentiation-safe.  Under jit/vmap a traced
+        parameter that fails its construction check, or a speed that is not finite and
+        > 0, gives an all-NaN A (`modes` and `min_damping_ratio` are then NaN too).
     """
     check_model(model)
     if args is None:
@@ -60,7 +62,22 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
             speed = jnp.asarray(speed, dtype=jnp.result_type(float))   # traced, not static: no recompiles
         args = model.inputs(speed)
     idx = state_indices(model, states)
-    return _linearize(model, args, x_eq, tuple(int(i) for i in idx))
+    # a traced invalid parameter or speed: NaN, never a plausible state matrix
+    return _gate(model, args, _linearize(model, args, x_eq, tuple(int(i) for i in idx)))
+
+
+def traced_inputs_ok(model, args):
+    """Traced flag: the model's construction checks hold on its traced leaves
+    (`jaxrail._validate.traced_valid`) and the speed is finite and > 0 (the eager
+    ``check_model``/``check_speed`` raise on concrete values instead)."""
+    from jaxrail._validate import traced_valid
+
+    ok = traced_valid(model)
+    speed_at = getattr(args, "speed_at", None)
+    if callable(speed_at):
+        v = jnp.asarray(speed_at(0.0))
+        ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
+    return ok
 
 
 @eqx.filter_jit
@@ -69,13 +86,28 @@ def _linearize(model, args, x_eq, idx):
     x0 = _resolve_x_eq(model, args, x_eq)
     t0 = jnp.zeros((), x0.dtype)
     if idx.size == x0.shape[0]:
-        return jax.jacfwd(lambda x: model.rhs(t0, x, args))(x0)
-    jidx = jnp.asarray(idx)
+        A = jax.jacfwd(lambda x: model.rhs(t0, x, args))(x0)
+    else:
+        jidx = jnp.asarray(idx)
 
-    def sub(xs):
-        return model.rhs(t0, x0.at[jidx].set(xs), args)[jidx]
+        def sub(xs):
+            return model.rhs(t0, x0.at[jidx].set(xs), args)[jidx]
 
-    return jax.jacfwd(sub)(x0[jidx])
+        A = jax.jacfwd(sub)(x0[jidx])
+    return A
+
+
+def _gate(model, args, out):
+    """``out`` (an array or a pytree of arrays) with every float leaf NaN where the traced
+    inputs fail `traced_inputs_ok`; unchanged, without any added operation, when the
+    inputs are concrete (checked eagerly), so the programs of valid calls stay the same."""
+    from jaxrail._validate import has_tracer
+
+    if not has_tracer((model, args)):
+        return out
+    ok = traced_inputs_ok(model, args)
+    return jax.tree_util.tree_map(
+        lambda x: jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype)) if eqx.is_inexact_array(x) else x, out)
 
 
 def lateral_indices(model, speed: float = 50.0) -> np.ndarray:
