@@ -50,6 +50,33 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     atexit.register(shutil.rmtree, _CACHE, True)
 
 
+# Files that compile the same programs, kept on one pytest-xdist worker and run one after the
+# other (in collection order), so the first compiles and the others read the persistent
+# cache: the high-speed car's critical speed and its gradient (`critical_speed_gradient`,
+# bracket 20-400 m/s), ~250 s to compile on the 2-core machine.  Run concurrently on two
+# workers (the first xdist run), each compiled it: the README's `--grad` command 313 s and
+# the gradient-vs-FD test 320 s.
+SHARED_PROGRAMS = {
+    "notebooks/05_linear_stability.ipynb": "critical-speed-gradient",
+    "tests/test_readme.py": "critical-speed-gradient",
+    "tests/test_stability_vehicle.py": "critical-speed-gradient",
+}
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadfile`` with the files of `SHARED_PROGRAMS` as one scope (one worker)."""
+    if config.getoption("dist", None) != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class _SharedProgramScheduling(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = nodeid.split("::", 1)[0]
+            return SHARED_PROGRAMS.get(path, path)
+
+    return _SharedProgramScheduling(config, log)
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_executables():
     """Drop every compiled XLA executable after each test module.
