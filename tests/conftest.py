@@ -56,11 +56,33 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 # bracket 20-400 m/s), ~250 s to compile on the 2-core machine.  Run concurrently on two
 # workers (the first xdist run), each compiled it: the README's `--grad` command 313 s and
 # the gradient-vs-FD test 320 s.
+# The files run in this order (`pytest_collection_modifyitems`): the gradient-vs-FD test
+# compiles the program, the README's `--grad` command and notebook 05 then read it (measured
+# in the second two-worker run, with notebook 05 first: notebook 05 464 s and the README
+# command 273 s cold, the gradient test 76 s warm).
 SHARED_PROGRAMS = {
-    "notebooks/05_linear_stability.ipynb": "critical-speed-gradient",
-    "tests/test_readme.py": "critical-speed-gradient",
     "tests/test_stability_vehicle.py": "critical-speed-gradient",
+    "tests/test_readme.py": "critical-speed-gradient",
+    "notebooks/05_linear_stability.ipynb": "critical-speed-gradient",
 }
+
+
+def _path(item) -> str:
+    return item.nodeid.split("::", 1)[0]
+
+
+def pytest_collection_modifyitems(config, items):
+    """Run the files of `SHARED_PROGRAMS` one after the other in the dict's order, starting
+    where the first of them was collected (deterministic: every xdist worker collects the
+    same order)."""
+    order = list(SHARED_PROGRAMS)
+    shared = [it for it in items if _path(it) in SHARED_PROGRAMS]
+    if not shared:
+        return
+    first = next(i for i, it in enumerate(items) if _path(it) in SHARED_PROGRAMS)
+    rest = [it for it in items if _path(it) not in SHARED_PROGRAMS]
+    shared.sort(key=lambda it: order.index(_path(it)))           # stable within a file
+    items[:] = rest[:first] + shared + rest[first:]
 
 
 def pytest_xdist_make_scheduler(config, log):
