@@ -641,6 +641,21 @@ def _env_int(name: str, lo: int) -> int | None:
     return i
 
 
+def _resolve_count(value, arg_name: str, env_name: str, lo: int, cluster: str | None,
+                   cluster_names: dict[str, str]) -> tuple[int | None, str]:
+    """(value, the name it came from): the argument if given (an integer >= ``lo``), else the
+    JAX_ environment variable, else the cluster's variable; None when none is set."""
+    if value is not None:
+        if not isinstance(value, int) or isinstance(value, bool) or value < lo:
+            raise ValueError(f"{arg_name} must be an integer >= {lo}, got {value!r}")
+        return value, arg_name
+    value = _env_int(env_name, lo)
+    if value is None and cluster is not None:
+        env_name = cluster_names[cluster]
+        value = _env_int(env_name, lo)
+    return value, env_name
+
+
 def _check_address(address: str, name: str) -> str:
     """``host:port`` with a port in 1..65535 (ValueError naming ``name`` otherwise)."""
     host, sep, port = address.rpartition(":")
@@ -701,24 +716,10 @@ def initialize(coordinator_address: str | None = None, num_processes: int | None
         address, address_name = os.environ.get("JAX_COORDINATOR_ADDRESS") or None, "JAX_COORDINATOR_ADDRESS"
     if address is not None:
         _check_address(address, address_name)
-    n_name = "num_processes"
-    if num_processes is None:
-        n_name = "JAX_NUM_PROCESSES"
-        num_processes = _env_int("JAX_NUM_PROCESSES", 1)
-        if num_processes is None and cluster is not None:
-            n_name = {"slurm": "SLURM_NTASKS", "ompi": "OMPI_COMM_WORLD_SIZE"}[cluster]
-            num_processes = _env_int(n_name, 1)
-    elif not isinstance(num_processes, int) or isinstance(num_processes, bool) or num_processes < 1:
-        raise ValueError(f"num_processes must be an integer >= 1, got {num_processes!r}")
-    id_name = "process_id"
-    if process_id is None:
-        id_name = "JAX_PROCESS_ID"
-        process_id = _env_int("JAX_PROCESS_ID", 0)
-        if process_id is None and cluster is not None:
-            id_name = {"slurm": "SLURM_PROCID", "ompi": "OMPI_COMM_WORLD_RANK"}[cluster]
-            process_id = _env_int(id_name, 0)
-    elif not isinstance(process_id, int) or isinstance(process_id, bool) or process_id < 0:
-        raise ValueError(f"process_id must be an integer >= 0, got {process_id!r}")
+    num_processes, n_name = _resolve_count(num_processes, "num_processes", "JAX_NUM_PROCESSES", 1, cluster,
+                                           {"slurm": "SLURM_NTASKS", "ompi": "OMPI_COMM_WORLD_SIZE"})
+    process_id, id_name = _resolve_count(process_id, "process_id", "JAX_PROCESS_ID", 0, cluster,
+                                         {"slurm": "SLURM_PROCID", "ompi": "OMPI_COMM_WORLD_RANK"})
     if num_processes is None and address is None:
         return _report(quiet)                       # alone
     if num_processes == 1:
