@@ -68,12 +68,42 @@ def test_periodic_orbit_radius_period_and_floquet(segments):
         assert int(o.status) == nl.ORBIT_CONVERGED
         assert float(o.period) == pytest.approx(2 * np.pi, rel=1e-8)        # Tsit5, 96 steps per period
         np.testing.assert_allclose(np.asarray(o.amplitudes), np.sqrt(r2), rtol=1e-7)
-        assert float(o.trivial_error) < 1e-8                        # the trivial multiplier is 1
+        assert abs(complex(o.multipliers[int(o.trivial_index)]) - 1) < 1e-8     # the trivial multiplier is 1
+        assert float(o.trivial_error) < 1e-7                        # |M f - f| / |f|
         dg = A - 2 * B * r2                                          # ∂g/∂r²
         mult = np.exp(2 * np.pi * 2 * r2 * dg)
         other = np.delete(np.asarray(o.multipliers), int(o.trivial_index))
         assert abs(other[0] - mult) < 1e-7 * max(1.0, mult)
         assert bool(o.stable) == stable
+
+
+def test_floquet_deflates_the_known_trivial_eigenvector():
+    # M = S diag(1, others) S^-1: given the eigenvector of 1, the others come out exactly,
+    # and an error in M's action on that vector alone (a badly resolved orbit velocity)
+    # leaves them unchanged, where plain eigenvalues move by O(sqrt) near the cluster
+    rng = np.random.default_rng(3)
+    others = np.array([0.97 + 0.15j, 0.97 - 0.15j, 0.5, -0.9, 0.2])
+    D = np.zeros((6, 6))
+    D[0, 0] = 1.0
+    D[1:3, 1:3] = [[0.97, 0.15], [-0.15, 0.97]]
+    D[3, 3], D[4, 4], D[5, 5] = 0.5, -0.9, 0.2
+    S = rng.normal(size=(6, 6))
+    M = S @ D @ np.linalg.inv(S)
+    v = S[:, 0]
+    mu, k, mmax, res = nl.floquet(jnp.asarray(M), jnp.asarray(v))
+    got = np.delete(np.asarray(mu), int(k))
+    assert np.allclose(np.sort_complex(got), np.sort_complex(others), atol=1e-12)
+    assert abs(complex(mu[int(k)]) - 1.0) < 1e-12 and float(res) < 1e-12
+    assert float(mmax) == pytest.approx(abs(0.97 + 0.15j), rel=1e-12)
+    E = 0.05 * np.outer(rng.normal(size=6), v) / np.dot(v, v)          # wrong action on v only
+    mu2, k2, _, res2 = nl.floquet(jnp.asarray(M + E), jnp.asarray(v))
+    got2 = np.delete(np.asarray(mu2), int(k2))
+    P = np.eye(6) - np.outer(v, v) / np.dot(v, v)
+    assert np.allclose(P @ E @ P, 0.0, atol=1e-14)
+    assert np.allclose(np.sort_complex(got2), np.sort_complex(others), atol=1e-12)
+    assert float(res2) == pytest.approx(np.linalg.norm(E @ v) / np.linalg.norm(v), rel=1e-10)
+    raw = np.linalg.eigvals(M + E)
+    assert np.max(np.min(np.abs(raw[:, None] - np.r_[1.0, others][None, :]), axis=1)) > 1e-3   # plain eig moves
 
 
 def test_monodromy_equals_central_differences():
@@ -86,7 +116,7 @@ def test_monodromy_equals_central_differences():
     M_fd = np.stack([(np.asarray(phi(x0 + h * e)) - np.asarray(phi(x0 - h * e))) / (2 * h) for e in np.eye(2)], axis=1)
     np.testing.assert_allclose(M_ad, M_fd, atol=1e-7)
     mu_ad = np.sort(np.abs(np.linalg.eigvals(M_ad)))
-    np.testing.assert_allclose(mu_ad, np.sort(np.abs(np.asarray(o.multipliers))), rtol=1e-9)
+    np.testing.assert_allclose(mu_ad, np.sort(np.abs(np.asarray(o.multipliers))), rtol=1e-9, atol=1e-12)
 
 
 def test_cycle_branch_fold_of_the_quintic_normal_form(quintic_branch):

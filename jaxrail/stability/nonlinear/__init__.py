@@ -17,11 +17,11 @@ from jaxrail.stability.nonlinear.arclength import (BRANCH_COMPLETE, BRANCH_MONIT
                                                    BRANCH_STEP_COLLAPSE, pseudo_arclength)
 from jaxrail.stability.nonlinear.continuation import (EVENT_AMPLITUDE_LIMIT, EVENT_FOLD, EVENT_HOPF,
                                                       EVENT_PERIOD_DOUBLING, EVENT_TORUS, EVENTS, Branch,
-                                                      cycle_branch, equilibrium_branch)
+                                                      cycle_branch, equilibrium_branch, orbit_branch)
 
 __all__ += ["BRANCH_STATUS", "BRANCH_COMPLETE", "BRANCH_PARAMETER_LIMIT", "BRANCH_MONITOR_LIMIT",
             "BRANCH_STEP_COLLAPSE", "BRANCH_NONFINITE", "BRANCH_START_FAILED", "pseudo_arclength", "Branch",
-            "cycle_branch", "equilibrium_branch", "EVENTS", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
+            "cycle_branch", "orbit_branch", "equilibrium_branch", "EVENTS", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
             "EVENT_AMPLITUDE_LIMIT", "EVENT_HOPF"]
 
 from jaxrail.stability.nonlinear.critical import (NCS_BRANCH_FAILED, NCS_FOLD, NCS_HOPF, NCS_NO_FOLD, NCS_NO_HOPF,

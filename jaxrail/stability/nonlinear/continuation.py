@@ -30,7 +30,7 @@ from jaxrail.stability.nonlinear.field import Field, SpeedField, ParameterField,
 from jaxrail.stability.nonlinear.hopf import hopf_cycle_guess
 from jaxrail.stability.nonlinear.shooting import _initial_segments, cycle_residual_and_amplitudes, floquet, monodromy
 
-__all__ = ["Branch", "cycle_branch", "equilibrium_branch", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
+__all__ = ["Branch", "cycle_branch", "orbit_branch", "equilibrium_branch", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
            "EVENT_AMPLITUDE_LIMIT", "EVENT_HOPF", "EVENTS"]
 
 EVENT_FOLD, EVENT_PERIOD_DOUBLING, EVENT_TORUS, EVENT_AMPLITUDE_LIMIT, EVENT_HOPF = 1, 2, 4, 8, 16
@@ -213,43 +213,130 @@ def _cycle_branch_at(field, p_h, omega, x_eq, qn, k, *, p_bounds, n_points, segm
     # start: a·(w − w_guess) = 0, i.e. the amplitude ε along Re q, as a scaled linear condition
     res = pseudo_arclength(G, w_guess, a * scale, scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max,
                            p_bounds=p_bounds, monitor_limit=amplitude_limit, max_folds=max_folds)
-    start_ok = res.status != BRANCH_START_FAILED
+    branch = _cycle_branch_from_result(field, res, n=n, segments=segments, amp_idx=amp_idx,
+                                       amplitude_limit=amplitude_limit, max_folds=max_folds)
+    if return_fold_data:
+        return branch, (res.fold_points, res.fold_tangents, res.fold_jacobians, scale)
+    return branch
+
+
+def _cycle_branch_from_result(field, res, *, n, segments, amp_idx, amplitude_limit, max_folds) -> Branch:
+    """The `Branch` of a cycle continuation: multipliers (deflated, `floquet`), stability
+    and the interval events, from the `pseudo_arclength` result."""
+    n_points = res.points.shape[0]
     valid = jnp.arange(n_points) < res.count
     amps = jnp.where(valid[:, None], res.monitor[:, 1:], jnp.nan)
-    N = w_guess.shape[0] - 1
-    mu, triv, mmax = jax.vmap(lambda J: floquet(monodromy(J[:, :N], n, segments)))(
-        jnp.where(valid[:, None, None], res.jacobians, jnp.nan_to_num(res.jacobians[0])[None]))
+    N = res.points.shape[1] - 1
+    P0 = jnp.where(valid[:, None], res.points, jnp.nan_to_num(res.points[0])[None])
+    mu, triv, mmax, _ = jax.vmap(lambda J, w: floquet(monodromy(J[:, :N], n, segments), field(w[:n], w[-1])))(
+        jnp.where(valid[:, None, None], res.jacobians, jnp.nan_to_num(res.jacobians[0])[None]), P0)
     trivial_mask = jnp.arange(n)[None, :] == triv[:, None]
     mu = jnp.where(valid[:, None], mu, jnp.nan)
     stable = valid & (mmax < 1.0)
     t_p = res.tangents[:, -1]
     events = _interval_events(mu, trivial_mask, t_p, valid, amps[:, amp_idx], amplitude_limit)
     has = jnp.arange(max_folds) < res.fold_count
-    wf, tf, Jf = res.fold_points, res.fold_tangents, res.fold_jacobians
-    amp_f = res.fold_monitor[:, 0]
-    folds = jnp.where(has, wf[:, -1], jnp.nan)
-    okf = res.fold_ok
     P = res.points
-    status = res.status
-    branch = Branch(parameter=jnp.where(valid, P[:, -1], jnp.nan), period=jnp.where(valid, P[:, -2], jnp.nan),
-                    amplitude=amps[:, amp_idx], amplitudes=amps,
-                    states=jnp.where(valid[:, None], P[:, :n], jnp.nan), multipliers=mu, stable=stable,
-                    events=events, folds=folds, fold_amplitudes=jnp.where(has, amp_f, jnp.nan), fold_ok=has & okf,
-                    count=res.count, status=status, kind="cycle",
-                    amplitude_state=tuple(field.state_names)[amp_idx])
-    if return_fold_data:
-        return branch, (wf, tf, Jf, scale)
-    return branch
+    return Branch(parameter=jnp.where(valid, P[:, -1], jnp.nan), period=jnp.where(valid, P[:, -2], jnp.nan),
+                  amplitude=amps[:, amp_idx], amplitudes=amps,
+                  states=jnp.where(valid[:, None], P[:, :n], jnp.nan), multipliers=mu, stable=stable,
+                  events=events, folds=jnp.where(has, res.fold_points[:, -1], jnp.nan),
+                  fold_amplitudes=jnp.where(has, res.fold_monitor[:, 0], jnp.nan), fold_ok=has & res.fold_ok,
+                  count=res.count, status=res.status, kind="cycle",
+                  amplitude_state=tuple(field.state_names)[amp_idx])
+
+
+def orbit_branch(system, orbit, *, p_bounds, direction: float = -1.0, n_points: int = 24, segments: int = 1,
+                 steps: int = 256, amplitude_state=0, amplitude_scale=None, parameter_scale=None,
+                 phase_index: int | str | None = None, amplitude_limit: float = np.inf, h0: float = 0.5,
+                 h_max: float = 4.0, h_min: float = 1e-4, max_folds: int = 4, track=None) -> Branch:
+    """The branch of periodic orbits through a computed orbit, continued in ``direction``.
+
+    The way onto a hunting branch when the Hopf point is no good start: a large cycle
+    found by `periodic_orbit` from a `jaxrail.simulate` run (e.g. the DYTSI car at
+    110 m/s, below its Hopf speed), continued towards lower speeds down to the fold,
+    which is the nonlinear critical speed.  The first point is the orbit itself (the
+    corrector at fixed parameter), then pseudo-arclength steps as in `cycle_branch`.
+
+    Args:
+        system: a jaxrail model (parameter = speed [m/s]) or a `Field`.
+        orbit: a converged `PeriodicOrbit` of ``system`` (its parameter, period and X_0).
+        p_bounds: (p_lo, p_hi), the parameter window.
+        direction: −1 (default) continues towards lower parameter values, +1 higher.
+        n_points, segments, steps, amplitude_limit, h0, h_max, h_min, max_folds, track:
+            as in `cycle_branch` (``steps`` per segment; 256 is the orbit's default).
+        amplitude_state: the monitored state (name or index; default the first state).
+        amplitude_scale: scale of the states in the arclength norm (default: each
+            state's half peak-to-peak on the orbit, at least 5 % of the largest position
+            amplitude).
+        parameter_scale: scale of p (default 5 % of |p|, at least 0.05).
+        phase_index: the section state (default: the orbit's phase state — the one whose
+            value at X_0 is the orbit's phase condition — taken as the largest position
+            amplitude).
+
+    Returns:
+        `Branch` (kind ``"cycle"``); jit-able and vmap-safe like `cycle_branch`.
+    """
+    field = as_field(system, track=track)
+    X = jnp.asarray(orbit.states)
+    if X.ndim != 2:
+        raise ValueError("orbit_branch: orbit must be one PeriodicOrbit (states (segments, n)), not a batch")
+    n = X.shape[-1]
+    pos = field.positions(n)
+    amps = jnp.asarray(orbit.amplitudes)
+    if phase_index is None:
+        k = int(np.asarray(pos)[int(np.argmax(np.asarray(amps)[pos]))])
+    else:
+        k = _state_index(field, phase_index)
+    if amplitude_scale is None:
+        ref = jnp.max(amps[jnp.asarray(pos)])
+        s_state = jnp.maximum(amps, 0.05 * ref)
+    else:
+        s_state = jnp.broadcast_to(jnp.asarray(amplitude_scale, X.dtype), (n,))
+    p0 = jnp.asarray(orbit.parameter, X.dtype)
+    if not np.isfinite(float(direction)) or float(direction) == 0.0:
+        raise ValueError(f"orbit_branch: direction must be +1 or -1, got {direction!r}")
+    dt = jnp.result_type(float)
+    return _orbit_branch(field, X[0], jnp.asarray(orbit.period, dt), p0, s_state, jnp.sign(jnp.asarray(direction, dt)),
+                         k=k, n_points=n_points, segments=segments, steps=steps,
+                         amp_idx=_state_index(field, amplitude_state), max_folds=max_folds,
+                         p_bounds=(jnp.asarray(p_bounds[0], dt), jnp.asarray(p_bounds[1], dt)),
+                         p_scale=None if parameter_scale is None else jnp.asarray(parameter_scale, dt),
+                         amplitude_limit=jnp.asarray(amplitude_limit, dt), h0=jnp.asarray(h0, dt),
+                         h_max=jnp.asarray(h_max, dt), h_min=jnp.asarray(h_min, dt))
+
+
+@eqx.filter_jit
+def _orbit_branch(field, x0, T0, p0, s_state, direction, *, k, n_points, segments, steps, amp_idx, max_folds,
+                  p_bounds, p_scale, amplitude_limit, h0, h_max, h_min):
+    n = x0.shape[0]
+    dtype = x0.dtype
+    sel = (jnp.arange(n) == k).astype(dtype)
+    G = _cycle_problem_at(field, jnp.dot(sel, x0), sel, n=n, segments=segments, steps=steps, amp_idx=amp_idx)
+    X0 = x0[None] if segments == 1 else _initial_segments(field, x0, T0, p0, segments=segments, steps=steps)
+    w_guess = jnp.concatenate([X0.reshape(-1), T0[None], p0[None]])
+    ps = p_scale if p_scale is not None else jnp.maximum(0.05 * jnp.abs(p0), 0.05)
+    scale = jnp.concatenate([jnp.tile(s_state, segments), (T0 * 0.1)[None], jnp.asarray(ps, dtype)[None]])
+    # start: the parameter fixed at the orbit's (t_start = ±e_p orients the first tangent)
+    t_start = jnp.zeros_like(w_guess).at[-1].set(direction)
+    res = pseudo_arclength(G, w_guess, t_start, scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max,
+                           p_bounds=p_bounds, monitor_limit=amplitude_limit, max_folds=max_folds)
+    return _cycle_branch_from_result(field, res, n=n, segments=segments, amp_idx=amp_idx,
+                                     amplitude_limit=amplitude_limit, max_folds=max_folds)
 
 
 def cycle_problem(field, x_eq, k, *, n, segments, steps, amp_idx):
     """G(w) = (shooting equations, (monitored amplitude, all amplitudes)) for w = (X, T, p),
     with the section x_k = x_eq,k (k may be traced: one-hot selection)."""
     sel = (jnp.arange(n) == k).astype(x_eq.dtype)
+    return _cycle_problem_at(field, jnp.dot(sel, x_eq), sel, n=n, segments=segments, steps=steps, amp_idx=amp_idx)
 
+
+def _cycle_problem_at(field, phase_value, sel, *, n, segments, steps, amp_idx):
+    """G(w) of `cycle_problem` with the section sel·X_0 = phase_value."""
     def G(w):
         r, amps = cycle_residual_and_amplitudes(field, w[:-1], w[-1], n=n, segments=segments, steps=steps,
-                                                phase_selector=sel, phase_value=jnp.dot(sel, x_eq))
+                                                phase_selector=sel, phase_value=phase_value)
         return r, jnp.concatenate([amps[amp_idx][None], amps])
     return G
 

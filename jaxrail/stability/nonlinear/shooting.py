@@ -13,7 +13,8 @@ is the product of the segment Jacobians Φ_i = ∂φ/∂x(X_i), read off the sho
 that `jax.jacfwd` builds through the flow (`diffrax.ForwardMode`); measured against the
 variational equations it is the same computation (the jvp of the flow *is* the
 variational equation, integrated with the same steps), so no second code path is kept.
-Floquet multipliers are its eigenvalues; one of them is the trivial multiplier 1.
+Floquet multipliers are its eigenvalues; one of them is the trivial multiplier 1, whose
+eigenvector f(X_0) is known exactly, so the others are computed with it deflated (`floquet`).
 """
 
 from __future__ import annotations
@@ -126,14 +127,52 @@ def monodromy(J: Float[Array, "N N"], n: int, segments: int) -> Float[Array, "n 
     return M
 
 
-def floquet(M: Float[Array, "n n"]) -> tuple[Complex[Array, " n"], Int[Array, ""], Float[Array, ""]]:
-    """(multipliers sorted by decreasing modulus, index of the trivial one — the closest
-    to 1 —, largest modulus of the others)."""
-    mu = _linalg.eigvals(M)
-    mu = mu[jnp.argsort(-jnp.abs(mu))]
-    trivial = jnp.argmin(jnp.abs(mu - 1.0))
-    others = jnp.where(jnp.arange(mu.shape[0]) == trivial, 0.0, jnp.abs(mu))
-    return mu, trivial.astype(jnp.int32), jnp.max(others)
+def floquet(M: Float[Array, "n n"], direction: Float[Array, " n"] | None = None
+            ) -> tuple[Complex[Array, " n"], Int[Array, ""], Float[Array, ""], Float[Array, ""]]:
+    """Floquet multipliers of the monodromy matrix M.
+
+    Args:
+        M: monodromy matrix (n, n).
+        direction: the orbit's velocity f(X_0) (n,), the exact eigenvector of the trivial
+            multiplier 1 of the flow.  Given, the non-trivial multipliers are the
+            eigenvalues of the map that M induces on R^n / span(f(X_0)) (M deflated by its
+            known eigenvector: B^T M B with B an orthonormal basis of f(X_0)^⊥), and the
+            trivial multiplier is the Rayleigh quotient f^T M f / f^T f.  Without it, the
+            trivial multiplier is the eigenvalue closest to 1.
+
+    Returns:
+        (multipliers sorted by decreasing modulus (n,), index of the trivial one,
+        largest modulus of the others, resolution of the trivial direction: |M f − f|/|f|
+        with ``direction``, else |μ_trivial − 1|).
+
+    Why the deflation: the velocity f(x(t)) is the sharpest signal of the orbit (every
+    creep-saturation onset and flange touch is in it), so a fixed-step flow resolves the
+    trivial direction worst.  On the DYTSI car at 110 m/s with 256 Tsit5 steps
+    |M f − f|/|f| = 4.7e-2 and the eigenvalue nearest the trivial one is 1.157, while the
+    deflated multipliers agree with those of 2048 steps to 3e-4 (docs/nonlinear.md).
+    """
+    if direction is None:
+        mu = _linalg.eigvals(M)
+        mu = mu[jnp.argsort(-jnp.abs(mu))]
+        trivial = jnp.argmin(jnp.abs(mu - 1.0))
+        others = jnp.where(jnp.arange(mu.shape[0]) == trivial, 0.0, jnp.abs(mu))
+        return mu, trivial.astype(jnp.int32), jnp.max(others), jnp.abs(mu[trivial] - 1.0)
+    n = M.shape[0]
+    v = direction / jnp.linalg.norm(direction)
+    # orthonormal basis of v^⊥: the last n - 1 columns of the Householder reflector mapping e_0 to ±v
+    e0 = jnp.zeros((n,), M.dtype).at[0].set(1.0)
+    s = jnp.where(v[0] >= 0, 1.0, -1.0)
+    w = v + s * e0
+    H = jnp.eye(n, dtype=M.dtype) - 2.0 * jnp.outer(w, w) / jnp.dot(w, w)
+    B = H[:, 1:]
+    mu_d = _linalg.eigvals(B.T @ M @ B)
+    Mv = M @ v
+    rayleigh = jnp.dot(v, Mv).astype(mu_d.dtype)
+    mu = jnp.concatenate([mu_d, rayleigh[None]])
+    order = jnp.argsort(-jnp.abs(mu))
+    trivial = jnp.argmax(order == n - 1)
+    return (mu[order], trivial.astype(jnp.int32), jnp.max(jnp.abs(mu_d)),
+            jnp.linalg.norm(Mv - v))
 
 
 class PeriodicOrbit(eqx.Module):
@@ -144,8 +183,11 @@ class PeriodicOrbit(eqx.Module):
         period: T [s].
         states: segment start states X_i (segments, n), X_0 on the phase section.
         multipliers: Floquet multipliers, decreasing modulus (n,), the trivial one included.
-        trivial_index: index of the trivial multiplier (the one closest to 1).
-        trivial_error: |μ_trivial − 1| (small for a resolved orbit).
+        trivial_index: index of the trivial multiplier (the Rayleigh quotient of the
+            monodromy along the orbit velocity f(X_0); see `floquet`).
+        trivial_error: |M f − f|/|f| for f = f(X_0): how well the fixed-step flow resolves
+            the trivial direction (0 for the exact flow; a resolution check — the
+            non-trivial multipliers come from the deflated monodromy and converge faster).
         max_multiplier: largest modulus of the non-trivial multipliers (< 1: stable).
         amplitudes: half the peak-to-peak value of every state over the orbit (n,) [state units].
         peak: max |x_k − x_eq,k| of every state over the orbit (n,), about the reference
@@ -240,7 +282,7 @@ def orbit_from_solution(field, p, u, J, residual, iterations, newton_status, x_r
     """Assemble a `PeriodicOrbit` from converged shooting unknowns and their Jacobian."""
     X = u[:-1].reshape(segments, n)
     T = u[-1]
-    mu, trivial, mmax = floquet(monodromy(J, n, segments))
+    mu, trivial, mmax, resolution = floquet(monodromy(J, n, segments), field(X[0], p))
     traj = orbit_trajectory(field, X[0], T, p, steps=steps * segments)
     mx, mn = peak_values(traj)
     amps = 0.5 * (mx - mn)
@@ -251,7 +293,7 @@ def orbit_from_solution(field, p, u, J, residual, iterations, newton_status, x_r
                        jnp.where(newton_status != NEWTON_CONVERGED, ORBIT_NOT_CONVERGED,
                                  jnp.where(trivial_orbit, ORBIT_TRIVIAL, ORBIT_CONVERGED))).astype(jnp.int32)
     return PeriodicOrbit(parameter=jnp.asarray(p), period=T, states=X, multipliers=mu, trivial_index=trivial,
-                         trivial_error=jnp.abs(mu[trivial] - 1.0), max_multiplier=mmax, amplitudes=amps, peak=peak,
+                         trivial_error=resolution, max_multiplier=mmax, amplitudes=amps, peak=peak,
                          residual=residual, iterations=iterations, status=status,
                          state_names=tuple(field.state_names))
 
