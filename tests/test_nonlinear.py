@@ -166,6 +166,37 @@ def test_nonlinear_critical_speed_and_its_implicit_gradient():
     np.testing.assert_allclose([float(g[0]), float(g[1])], fd, rtol=1e-5)
 
 
+def test_cycle_fold_from_a_computed_orbit_and_its_implicit_gradient():
+    # start on the outer (stable) cycle at mu = -0.2, continue towards lower mu: the fold
+    # mu = -a^2/(4b), r^2 = a/(2b), with d mu/d(a, b) = (-a/(2b), a^2/(4b^2))
+    mu0 = -0.2
+    r_out = np.sqrt((A + np.sqrt(A ** 2 + 4 * B * mu0)) / (2 * B))
+    orb = nl.periodic_orbit(QUINTIC, mu0, (jnp.array([r_out * 1.02, 0.0]), 6.2), steps=96, phase_index=1)
+    assert int(orb.status) == nl.ORBIT_CONVERGED
+
+    def fold(th, **kw):      # the start orbit is data: the gradient is that of the fold
+        return nl.cycle_fold(nl.FunctionField(quintic, th, 2), orb, n_points=NQ, steps=96, parameter_scale=0.1,
+                             **({"p_bounds": (-2.0, 1.0)} | kw))
+
+    th = (jnp.array(A), jnp.array(B))
+    r = fold(th)
+    assert int(r.status) == nl.FOLD_FOUND
+    assert abs(float(r.speed) + A ** 2 / (4 * B)) < 1e-6
+    assert float(r.amplitude) == pytest.approx(np.sqrt(A / (2 * B)), rel=1e-6)
+    assert float(r.frequency) == pytest.approx(1 / (2 * np.pi), rel=1e-8)
+    br = r.branch
+    assert np.all(np.diff(np.asarray(br.parameter[:3])) < 0)             # it left towards lower mu
+    assert bool(br.stable[0])                                             # the outer cycle is stable
+    assert np.nanmin(np.asarray(br.amplitude)) > 0.5                      # never onto the equilibrium
+    g = jax.grad(lambda th: fold(th).speed)(th)
+    np.testing.assert_allclose([float(g[0]), float(g[1])], [-A / (2 * B), A ** 2 / (4 * B ** 2)], rtol=1e-6)
+    # a window that ends before the fold: a status, NaN speed, zero gradient
+    r2 = fold(th, p_bounds=(-0.4, 1.0))
+    assert int(r2.status) == nl.FOLD_NOT_FOUND and np.isnan(float(r2.speed))
+    g2 = jax.grad(lambda th: jnp.nan_to_num(fold(th, p_bounds=(-0.4, 1.0)).speed))(th)
+    assert float(g2[0]) == 0.0 and float(g2[1]) == 0.0
+
+
 def test_supercritical_critical_speed_is_the_hopf_speed_with_its_gradient():
     f = lambda c: nl.nonlinear_critical_speed(nl.FunctionField(cubic, (c,), 2), bracket=(0.0, 1.0),
                                               n_points=NC).speed

@@ -24,11 +24,14 @@ __all__ += ["BRANCH_STATUS", "BRANCH_COMPLETE", "BRANCH_PARAMETER_LIMIT", "BRANC
             "cycle_branch", "orbit_branch", "equilibrium_branch", "EVENTS", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
             "EVENT_AMPLITUDE_LIMIT", "EVENT_HOPF"]
 
-from jaxrail.stability.nonlinear.critical import (NCS_BRANCH_FAILED, NCS_FOLD, NCS_HOPF, NCS_NO_FOLD, NCS_NO_HOPF,
-                                                  NCS_STATUS, NonlinearCriticalSpeed, nonlinear_critical_speed)
+from jaxrail.stability.nonlinear.critical import (FOLD_BRANCH_FAILED, FOLD_FOUND, FOLD_NOT_FOUND, FOLD_STATUS,
+                                                  NCS_BRANCH_FAILED, NCS_FOLD, NCS_HOPF, NCS_NO_FOLD, NCS_NO_HOPF,
+                                                  NCS_STATUS, CycleFold, NonlinearCriticalSpeed, cycle_fold,
+                                                  nonlinear_critical_speed)
 
 __all__ += ["NonlinearCriticalSpeed", "nonlinear_critical_speed", "NCS_STATUS", "NCS_FOLD", "NCS_HOPF",
-            "NCS_NO_HOPF", "NCS_BRANCH_FAILED", "NCS_NO_FOLD"]
+            "NCS_NO_HOPF", "NCS_BRANCH_FAILED", "NCS_NO_FOLD", "CycleFold", "cycle_fold", "FOLD_STATUS",
+            "FOLD_FOUND", "FOLD_NOT_FOUND", "FOLD_BRANCH_FAILED"]
 
 from jaxrail.stability.nonlinear.diagram import BifurcationDiagram, bifurcation_diagram
 

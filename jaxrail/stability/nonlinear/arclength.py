@@ -90,13 +90,17 @@ _START, _CONTINUE, _FOLD = 0, 1, 2
 
 def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[Array, " N1"],
                      t_start: Float[Array, " N1"], scale: Float[Array, " N1"], *, n_points: int, h0, h_min, h_max,
-                     p_bounds, monitor_limit=jnp.inf, max_folds: int = 4, fold_iterations: int = 10,
+                     p_bounds, monitor_limit=jnp.inf, monitor_floor=-jnp.inf, max_folds: int = 4,
+                     fold_iterations: int = 10,
                      rtol: float = 1e-9, atol: float = 1e-12, max_newton: int = 12, fast_steps: int = 3,
                      grow: float = 1.5, max_turn: float = 0.5, max_attempts: int | None = None) -> ArclengthResult:
     """Start, continue and refine the folds of the curve G(w) = 0, with one corrector.
 
     G returns (residual (N,), monitor (m,)); the monitor's first entry is compared with
     ``monitor_limit`` (e.g. an amplitude), and the monitor vectors are kept per point.
+    A corrected point whose first monitor entry is below ``monitor_floor`` counts as a
+    failed corrector (the step is halved): a cycle branch must not jump onto the
+    equilibrium, which solves the shooting equations at every parameter.
     The parameter is the last component of w.
 
     1. **Start**: the corrector with the linear condition t_start·(w̃ − w̃_guess) = 0 (e.g.
@@ -174,7 +178,7 @@ def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[A
     def _after_continue(c, w_new, t_new, J, m_new, iters, conv, sigma):
         c = dict(c)
         k, w, t, h = c["k"], c["w"], c["t"], c["h"]
-        ok = conv & (jnp.dot(t_new, t) > cos_turn)
+        ok = conv & (jnp.dot(t_new, t) > cos_turn) & (m_new[0] >= monitor_floor)
         p_new = w_new[-1]
         st_acc = jnp.where((p_new < lo) | (p_new > hi), BRANCH_PARAMETER_LIMIT,
                            jnp.where(m_new[0] > monitor_limit, BRANCH_MONITOR_LIMIT,

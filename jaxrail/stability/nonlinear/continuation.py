@@ -28,7 +28,8 @@ from jaxrail import _linalg
 from jaxrail.stability.nonlinear.arclength import BRANCH_START_FAILED, BRANCH_STATUS, pseudo_arclength
 from jaxrail.stability.nonlinear.field import Field, SpeedField, ParameterField, as_field
 from jaxrail.stability.nonlinear.hopf import hopf_cycle_guess
-from jaxrail.stability.nonlinear.shooting import _initial_segments, cycle_residual_and_amplitudes, floquet, monodromy
+from jaxrail.stability.nonlinear.shooting import (_initial_segments, cycle_residual_and_amplitudes,
+                                                  default_phase_index, floquet, monodromy)
 
 __all__ = ["Branch", "cycle_branch", "orbit_branch", "equilibrium_branch", "EVENT_FOLD", "EVENT_PERIOD_DOUBLING", "EVENT_TORUS",
            "EVENT_AMPLITUDE_LIMIT", "EVENT_HOPF", "EVENTS"]
@@ -249,7 +250,8 @@ def _cycle_branch_from_result(field, res, *, n, segments, amp_idx, amplitude_lim
 def orbit_branch(system, orbit, *, p_bounds, direction: float = -1.0, n_points: int = 24, segments: int = 1,
                  steps: int = 256, amplitude_state=0, amplitude_scale=None, parameter_scale=None,
                  phase_index: int | str | None = None, amplitude_limit: float = np.inf, h0: float = 0.5,
-                 h_max: float = 4.0, h_min: float = 1e-4, max_folds: int = 4, track=None) -> Branch:
+                 h_max: float = 4.0, h_min: float = 1e-4, max_folds: int = 4, track=None, _prepared: bool = False
+                 ) -> Branch:
     """The branch of periodic orbits through a computed orbit, continued in ``direction``.
 
     The way onto a hunting branch when the Hopf point is no good start: a large cycle
@@ -270,9 +272,9 @@ def orbit_branch(system, orbit, *, p_bounds, direction: float = -1.0, n_points: 
             state's half peak-to-peak on the orbit, at least 5 % of the largest position
             amplitude).
         parameter_scale: scale of p (default 5 % of |p|, at least 0.05).
-        phase_index: the section state (default: the orbit's phase state — the one whose
-            value at X_0 is the orbit's phase condition — taken as the largest position
-            amplitude).
+        phase_index: the section state, X_0[k] held at the orbit's value (default: the
+            orbit's own, `PeriodicOrbit.phase_index`; else the state that moves fastest at
+            X_0, so that the section is crossed transversally).
 
     Returns:
         `Branch` (kind ``"cycle"``); jit-able and vmap-safe like `cycle_branch`.
@@ -285,7 +287,8 @@ def orbit_branch(system, orbit, *, p_bounds, direction: float = -1.0, n_points: 
     pos = field.positions(n)
     amps = jnp.asarray(orbit.amplitudes)
     if phase_index is None:
-        k = int(np.asarray(pos)[int(np.argmax(np.asarray(amps)[pos]))])
+        k = orbit.phase_index if getattr(orbit, "phase_index", -1) >= 0 else default_phase_index(field, X[0],
+                                                                                                 orbit.parameter)
     else:
         k = _state_index(field, phase_index)
     if amplitude_scale is None:
@@ -297,18 +300,21 @@ def orbit_branch(system, orbit, *, p_bounds, direction: float = -1.0, n_points: 
     if not np.isfinite(float(direction)) or float(direction) == 0.0:
         raise ValueError(f"orbit_branch: direction must be +1 or -1, got {direction!r}")
     dt = jnp.result_type(float)
-    return _orbit_branch(field, X[0], jnp.asarray(orbit.period, dt), p0, s_state, jnp.sign(jnp.asarray(direction, dt)),
-                         k=k, n_points=n_points, segments=segments, steps=steps,
-                         amp_idx=_state_index(field, amplitude_state), max_folds=max_folds,
-                         p_bounds=(jnp.asarray(p_bounds[0], dt), jnp.asarray(p_bounds[1], dt)),
-                         p_scale=None if parameter_scale is None else jnp.asarray(parameter_scale, dt),
-                         amplitude_limit=jnp.asarray(amplitude_limit, dt), h0=jnp.asarray(h0, dt),
-                         h_max=jnp.asarray(h_max, dt), h_min=jnp.asarray(h_min, dt))
+    amp_idx = _state_index(field, amplitude_state)
+    args = (X[0], jnp.asarray(orbit.period, dt), p0, s_state, jnp.sign(jnp.asarray(direction, dt)), amps[amp_idx])
+    opts = dict(k=k, n_points=n_points, segments=segments, steps=steps, amp_idx=amp_idx,
+                max_folds=max_folds, p_bounds=(jnp.asarray(p_bounds[0], dt), jnp.asarray(p_bounds[1], dt)),
+                p_scale=None if parameter_scale is None else jnp.asarray(parameter_scale, dt),
+                amplitude_limit=jnp.asarray(amplitude_limit, dt), h0=jnp.asarray(h0, dt),
+                h_max=jnp.asarray(h_max, dt), h_min=jnp.asarray(h_min, dt))
+    if _prepared:
+        return field, args, opts
+    return _orbit_branch(field, *args, **opts)
 
 
 @eqx.filter_jit
-def _orbit_branch(field, x0, T0, p0, s_state, direction, *, k, n_points, segments, steps, amp_idx, max_folds,
-                  p_bounds, p_scale, amplitude_limit, h0, h_max, h_min):
+def _orbit_branch(field, x0, T0, p0, s_state, direction, start_amplitude, *, k, n_points, segments, steps, amp_idx, max_folds,
+                  p_bounds, p_scale, amplitude_limit, h0, h_max, h_min, return_fold_data=False):
     n = x0.shape[0]
     dtype = x0.dtype
     sel = (jnp.arange(n) == k).astype(dtype)
@@ -319,10 +325,16 @@ def _orbit_branch(field, x0, T0, p0, s_state, direction, *, k, n_points, segment
     scale = jnp.concatenate([jnp.tile(s_state, segments), (T0 * 0.1)[None], jnp.asarray(ps, dtype)[None]])
     # start: the parameter fixed at the orbit's (t_start = ±e_p orients the first tangent)
     t_start = jnp.zeros_like(w_guess).at[-1].set(direction)
+    # a step past a fold may land on the equilibrium (amplitude 0): refused, the step halved
+    floor = 1e-6 * start_amplitude
     res = pseudo_arclength(G, w_guess, t_start, scale, n_points=n_points, h0=h0, h_min=h_min, h_max=h_max,
-                           p_bounds=p_bounds, monitor_limit=amplitude_limit, max_folds=max_folds)
-    return _cycle_branch_from_result(field, res, n=n, segments=segments, amp_idx=amp_idx,
-                                     amplitude_limit=amplitude_limit, max_folds=max_folds)
+                           p_bounds=p_bounds, monitor_limit=amplitude_limit, monitor_floor=floor,
+                           max_folds=max_folds)
+    branch = _cycle_branch_from_result(field, res, n=n, segments=segments, amp_idx=amp_idx,
+                                       amplitude_limit=amplitude_limit, max_folds=max_folds)
+    if return_fold_data:
+        return branch, (res.fold_points, res.fold_tangents, res.fold_jacobians, scale)
+    return branch
 
 
 def cycle_problem(field, x_eq, k, *, n, segments, steps, amp_idx):

@@ -26,13 +26,15 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxrail import _linalg
-from jaxrail.stability.nonlinear.continuation import Branch, _cycle_branch_at, _state_index, dynamic_options
+from jaxrail.stability.nonlinear.continuation import (Branch, _cycle_branch_at, _orbit_branch, _state_index,
+                                                      dynamic_options, orbit_branch)
 from jaxrail.stability.nonlinear.field import Field, SpeedField, as_field
 from jaxrail.stability.nonlinear.hopf import _critical_eigen, _hopf_point, first_lyapunov_coefficient
 from jaxrail.stability.nonlinear.shooting import flow
 
 __all__ = ["NonlinearCriticalSpeed", "nonlinear_critical_speed", "NCS_STATUS", "NCS_FOLD", "NCS_HOPF",
-           "NCS_NO_HOPF", "NCS_BRANCH_FAILED", "NCS_NO_FOLD"]
+           "NCS_NO_HOPF", "NCS_BRANCH_FAILED", "NCS_NO_FOLD", "CycleFold", "cycle_fold", "FOLD_STATUS", "FOLD_FOUND",
+           "FOLD_NOT_FOUND", "FOLD_BRANCH_FAILED"]
 
 NCS_FOLD, NCS_HOPF, NCS_NO_HOPF, NCS_BRANCH_FAILED, NCS_NO_FOLD = 0, 1, 2, 3, 4
 NCS_STATUS = {
@@ -270,3 +272,106 @@ def _hopf_cotangent(params, static, x, p_h):
     g_theta = jax.grad(re_lam, argnums=0)(params, p_h)
     g_p = jax.grad(re_lam, argnums=1)(params, p_h)
     return jax.tree.map(lambda a: -a / g_p, g_theta)
+
+
+FOLD_FOUND, FOLD_NOT_FOUND, FOLD_BRANCH_FAILED = 0, 1, 2
+FOLD_STATUS = {
+    FOLD_FOUND: "fold of cycles found and refined",
+    FOLD_NOT_FOUND: "no fold before the branch ended (see branch.status: window, points or amplitude limit)",
+    FOLD_BRANCH_FAILED: "the branch did not get past its first point (see branch.status)",
+}
+
+
+class CycleFold(eqx.Module):
+    """Result of `cycle_fold` (fields may carry leading batch axes).
+
+    Attributes:
+        speed: parameter of the first fold met along the branch [m/s for a model]
+            (NaN unless status 0); differentiable (implicit function theorem).
+        frequency: 1/T of the cycle at the fold [Hz].
+        amplitude: the monitored state's half peak-to-peak at the fold [state units].
+        status: `FOLD_STATUS` code.
+        branch: the cycle `Branch` from the orbit.
+    """
+
+    speed: Float[Array, ""]
+    frequency: Float[Array, ""]
+    amplitude: Float[Array, ""]
+    status: Int[Array, ""]
+    branch: Branch
+
+    @property
+    def message(self) -> str:
+        return FOLD_STATUS.get(int(np.asarray(self.status)), "?")
+
+    def __repr__(self) -> str:
+        try:
+            return (f"CycleFold(speed={float(self.speed):.6g}, frequency={float(self.frequency):.6g} Hz, "
+                    f"amplitude={float(self.amplitude):.6g}, status={int(self.status)} '{self.message}')")
+        except TypeError:
+            return f"CycleFold(batch shape {np.shape(self.speed)})"
+
+
+def cycle_fold(system, orbit, *, p_bounds, direction: float = -1.0, n_points: int = 24, segments: int = 1,
+               steps: int = 256, amplitude_state=0, amplitude_scale=None, parameter_scale=None, phase_index=None,
+               h0: float = 0.5, h_max: float = 4.0, h_min: float = 1e-4, max_folds: int = 1,
+               track=None) -> CycleFold:
+    """The fold of cycles reached by continuing a computed orbit (`orbit_branch`).
+
+    Where the Hopf point is no good start (the DYTSI car: the large cycle below its Hopf
+    speed is found by `jaxrail.simulate` and `periodic_orbit`), continuing that orbit
+    towards lower speeds ends at the fold where the stable hunting cycle meets the
+    unstable one: below it no hunting cycle exists, so its speed is the nonlinear critical
+    speed of a subcritical car (the lower of it and the Hopf speed of `critical_speed`).
+
+    Args:
+        system, orbit, p_bounds, direction, n_points, segments, steps, amplitude_state,
+        amplitude_scale, parameter_scale, phase_index, h0, h_max, h_min, track: as in
+        `orbit_branch`.
+        max_folds: folds refined along the branch (the first one is reported).
+
+    Returns:
+        `CycleFold`.  ``jax.grad`` of ``.speed`` with respect to the array leaves of the
+        model (or field) is exact: dv*/dθ = −ψᵀ∂G/∂θ / ψᵀ∂G/∂v at the fold (the module
+        docstring), one reverse pass through the flow, not a derivative through the
+        continuation.
+    """
+    field, args, opts = orbit_branch(system, orbit, p_bounds=p_bounds, direction=direction, n_points=n_points,
+                                     segments=segments, steps=steps, amplitude_state=amplitude_state,
+                                     amplitude_scale=amplitude_scale, parameter_scale=parameter_scale,
+                                     phase_index=phase_index, h0=h0, h_max=h_max, h_min=h_min, max_folds=max_folds,
+                                     track=track, _prepared=True)
+    args = jax.tree.map(jax.lax.stop_gradient, args)
+    params, static = eqx.partition(field, eqx.is_inexact_array)
+    fold_opts = dict(segments=segments, steps=steps)
+
+    def primal(prm):
+        br, (wf, tf, Jf, scale) = _orbit_branch_jit(eqx.combine(jax.lax.stop_gradient(prm), static), args, opts)
+        has = jnp.isfinite(br.folds[0]) & br.fold_ok[0]
+        status = jnp.where(br.count <= 1, FOLD_BRANCH_FAILED, jnp.where(has, FOLD_FOUND, FOLD_NOT_FOUND))
+        res = CycleFold(speed=jnp.where(has, br.folds[0], jnp.nan), frequency=jnp.where(has, 1.0 / wf[0, -2], jnp.nan),
+                        amplitude=jnp.where(has, br.fold_amplitudes[0], jnp.nan), status=status.astype(jnp.int32),
+                        branch=br)
+        return res, (wf[0], tf[0] * scale, Jf[0], status)
+
+    @jax.custom_vjp
+    def result_of(prm):
+        return primal(prm)[0]
+
+    def fwd(prm):
+        res, aux = primal(prm)
+        return res, (prm, aux)
+
+    def bwd(residuals, g_res):
+        prm, (w_star, t_star, J_star, status) = residuals
+        gf = _fold_cotangent_jit(prm, static, args[0], w_star, t_star, J_star, opts["k"], fold_opts)
+        ok = status == FOLD_FOUND
+        return (jax.tree.map(lambda a: g_res.speed * jnp.where(ok, a, jnp.zeros_like(a)), gf),)
+
+    result_of.defvjp(fwd, bwd)
+    return result_of(params)
+
+
+@eqx.filter_jit
+def _orbit_branch_jit(field, args, opts):
+    return _orbit_branch(field, *args, return_fold_data=True, **opts)

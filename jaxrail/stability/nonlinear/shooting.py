@@ -196,6 +196,7 @@ class PeriodicOrbit(eqx.Module):
         iterations: Newton iterations.
         status: `ORBIT_STATUS` code (0 converged).
         state_names: the field's state names (static).
+        phase_index: the state k of the phase condition X_0[k] = c (static; −1 unknown).
     """
 
     parameter: Float[Array, ""]
@@ -211,6 +212,7 @@ class PeriodicOrbit(eqx.Module):
     iterations: Int[Array, ""]
     status: Int[Array, ""]
     state_names: tuple[str, ...] = eqx.field(static=True, default=())
+    phase_index: int = eqx.field(static=True, default=-1)
 
     @property
     def x0(self) -> Float[Array, " n"]:
@@ -274,11 +276,12 @@ def _solve_orbit(field, p, u0, x_ref, *, n, segments, steps, phase_index, phase_
                                                 phase_selector=sel, phase_value=phase_value)
     res = newton(H, u0, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=True)
     return orbit_from_solution(field, p, res.u, res.jacobian, res.residual, res.iterations, res.status, x_ref,
-                               n=n, segments=segments, steps=steps, trivial_amplitude=trivial_amplitude)
+                               n=n, segments=segments, steps=steps, trivial_amplitude=trivial_amplitude,
+                               phase_index=phase_index)
 
 
 def orbit_from_solution(field, p, u, J, residual, iterations, newton_status, x_ref, *, n, segments, steps,
-                        trivial_amplitude) -> PeriodicOrbit:
+                        trivial_amplitude, phase_index: int = -1) -> PeriodicOrbit:
     """Assemble a `PeriodicOrbit` from converged shooting unknowns and their Jacobian."""
     X = u[:-1].reshape(segments, n)
     T = u[-1]
@@ -295,7 +298,7 @@ def orbit_from_solution(field, p, u, J, residual, iterations, newton_status, x_r
     return PeriodicOrbit(parameter=jnp.asarray(p), period=T, states=X, multipliers=mu, trivial_index=trivial,
                          trivial_error=resolution, max_multiplier=mmax, amplitudes=amps, peak=peak,
                          residual=residual, iterations=iterations, status=status,
-                         state_names=tuple(field.state_names))
+                         state_names=tuple(field.state_names), phase_index=phase_index)
 
 
 def default_phase_index(field: Field, x0, p) -> int:
