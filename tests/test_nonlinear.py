@@ -180,7 +180,7 @@ def test_cycle_fold_from_a_computed_orbit_and_its_implicit_gradient():
 
     th = (jnp.array(A), jnp.array(B))
     r = fold(th)
-    assert int(r.status) == nl.FOLD_FOUND
+    assert int(r.status) == nl.FOLD_FOUND and bool(r.refined)
     assert abs(float(r.speed) + A ** 2 / (4 * B)) < 1e-6
     assert float(r.amplitude) == pytest.approx(np.sqrt(A / (2 * B)), rel=1e-6)
     assert float(r.frequency) == pytest.approx(1 / (2 * np.pi), rel=1e-8)

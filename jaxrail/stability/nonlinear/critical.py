@@ -290,6 +290,9 @@ class CycleFold(eqx.Module):
             (NaN unless status 0); differentiable (implicit function theorem).
         frequency: 1/T of the cycle at the fold [Hz].
         amplitude: the monitored state's half peak-to-peak at the fold [state units].
+        refined: the secant refinement reached |t_p| < 1e-8 (the tangent's parameter
+            component; the fold's speed and gradient are then exact to that order).  False:
+            the fold is the last secant iterate inside the bracketing interval.
         status: `FOLD_STATUS` code.
         branch: the cycle `Branch` from the orbit.
     """
@@ -297,6 +300,7 @@ class CycleFold(eqx.Module):
     speed: Float[Array, ""]
     frequency: Float[Array, ""]
     amplitude: Float[Array, ""]
+    refined: Bool[Array, ""]
     status: Int[Array, ""]
     branch: Branch
 
@@ -307,7 +311,8 @@ class CycleFold(eqx.Module):
     def __repr__(self) -> str:
         try:
             return (f"CycleFold(speed={float(self.speed):.6g}, frequency={float(self.frequency):.6g} Hz, "
-                    f"amplitude={float(self.amplitude):.6g}, status={int(self.status)} '{self.message}')")
+                    f"amplitude={float(self.amplitude):.6g}, refined={bool(self.refined)}, "
+                    f"status={int(self.status)} '{self.message}')")
         except TypeError:
             return f"CycleFold(batch shape {np.shape(self.speed)})"
 
@@ -347,11 +352,11 @@ def cycle_fold(system, orbit, *, p_bounds, direction: float = -1.0, n_points: in
 
     def primal(prm):
         br, (wf, tf, Jf, scale) = _orbit_branch_jit(eqx.combine(jax.lax.stop_gradient(prm), static), args, opts)
-        has = jnp.isfinite(br.folds[0]) & br.fold_ok[0]
+        has = jnp.isfinite(br.folds[0])
         status = jnp.where(br.count <= 1, FOLD_BRANCH_FAILED, jnp.where(has, FOLD_FOUND, FOLD_NOT_FOUND))
         res = CycleFold(speed=jnp.where(has, br.folds[0], jnp.nan), frequency=jnp.where(has, 1.0 / wf[0, -2], jnp.nan),
-                        amplitude=jnp.where(has, br.fold_amplitudes[0], jnp.nan), status=status.astype(jnp.int32),
-                        branch=br)
+                        amplitude=jnp.where(has, br.fold_amplitudes[0], jnp.nan), refined=has & br.fold_ok[0],
+                        status=status.astype(jnp.int32), branch=br)
         return res, (wf[0], tf[0] * scale, Jf[0], status)
 
     @jax.custom_vjp
