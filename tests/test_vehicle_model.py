@@ -1,6 +1,7 @@
 """Vehicle model (issue 4): equilibrium, energy, symmetry, analytic references, elements,
 derivatives, batching and parameter validation."""
 
+import dataclasses
 import math
 
 import equinox as eqx
@@ -319,6 +320,93 @@ def test_yaw_damper_layouts_geometry_gives_lateral_coupling():
             dl = jax.jacfwd(lambda q: m._kinematics(P(q), geo)["yaw"])(jnp.zeros(m.layout.n_coordinates))[:, i]
             expect = math.sin(math.radians(deg))
             np.testing.assert_allclose(np.abs(np.asarray(dl)), expect, atol=1e-12)
+
+
+def test_yaw_damper_end_points_by_hand_and_general_layout():
+    """The four layouts' damper end points against hand-computed numbers ([Li-yaw] Fig. 2,
+    Bo-Bo preset: bogies at x = +-5.5 m, b = 1.3 m, L = 0.6 m, h = 1.1 m, angle 6 deg), and
+    the ``"general"`` layout with `YAW_DAMPER_LAYOUT_COEFFICIENTS` giving the same points
+    (also with a frame offset); OO at angle a is OI at -a."""
+    from jaxrail.vehicle import YAW_DAMPER_LAYOUT_COEFFICIENTS
+    tab = ContactTable.from_conicity(0.2, r0=0.625)
+    c, s = 0.6 * math.cos(math.radians(6.0)), 0.6 * math.sin(math.radians(6.0))
+    # rows: [front bogie left, front right, rear left, rear right]; frame end, carbody end (x, y)
+    hand = {
+        "OI": ([(5.5, 1.3), (5.5, -1.3), (-5.5, 1.3), (-5.5, -1.3)],
+               [(5.5 - c, 1.3 + s), (5.5 - c, -1.3 - s), (-5.5 + c, 1.3 + s), (-5.5 + c, -1.3 - s)]),
+        "OO": ([(5.5, 1.3), (5.5, -1.3), (-5.5, 1.3), (-5.5, -1.3)],
+               [(5.5 - c, 1.3 - s), (5.5 - c, -1.3 + s), (-5.5 + c, 1.3 - s), (-5.5 + c, -1.3 + s)]),
+        "SS": ([(5.5, 1.3), (5.5, -1.3), (-5.5, 1.3), (-5.5, -1.3)],
+               [(5.5 + c, 1.3 + s), (5.5 - c, -1.3 - s), (-5.5 + c, 1.3 + s), (-5.5 - c, -1.3 - s)]),
+        "ASS": ([(5.5 - c, 1.3), (5.5 + c, -1.3), (-5.5 - c, 1.3), (-5.5 + c, -1.3)],
+                [(5.5, 1.3 + s), (5.5, -1.3 - s), (-5.5, 1.3 + s), (-5.5, -1.3 - s)]),
+    }
+    for layout, (pf_hand, pc_hand) in hand.items():
+        p = jr.vehicles.bobo_locomotive(layout, angle_deg=6.0)
+        pf, pc = VehicleModel(p, tab, config="lateral")._yaw_damper_ends()
+        np.testing.assert_allclose(np.asarray(pf)[:, :2], pf_hand, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(pc)[:, :2], pc_hand, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(pf)[:, 2], 1.1)
+        for offset in (0.0, 0.25):
+            yd = p.yaw_damper.replace(frame_offset=offset)
+            gen = yd.generalised()
+            assert gen.layout == "general" and gen.coefficients.tolist() == list(YAW_DAMPER_LAYOUT_COEFFICIENTS[layout])
+            ends = [VehicleModel(p.replace(yaw_damper=y), tab, config="lateral")._yaw_damper_ends() for y in (yd, gen)]
+            for a, b in zip(*ends):
+                np.testing.assert_allclose(np.asarray(b), np.asarray(a), atol=1e-14)
+    oo = VehicleModel(jr.vehicles.bobo_locomotive("OO", angle_deg=6.0), tab, config="lateral")._yaw_damper_ends()
+    oi = VehicleModel(jr.vehicles.bobo_locomotive("OI", angle_deg=-6.0), tab, config="lateral")._yaw_damper_ends()
+    for a, b in zip(oo, oi):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="coefficients"):
+        dataclasses.replace(p.yaw_damper, coefficients=(1.0, 1.0, 0.0))
+    with pytest.raises(ValueError, match="shape"):
+        jr.vehicle.YawDamper(damper=p.yaw_damper.damper, semi_spacing=1.3, length=0.6, angle=0.0, layout="general")
+
+
+def test_general_layout_one_program_and_angle_zero(tmp_path):
+    """One compiled Jacobian for the four layouts (the coefficients vmapped as data): at angle 0
+    the four linearisations are equal (to rounding, up to the sign of reversed dampers' force
+    states; the eigenvalues equal), at 6 deg they differ; the angle is a
+    differentiable leaf: d/d(angle) of the lateral coupling d(elongation)/d(y_carbody) =
+    +-sin(angle) is +-cos(angle) by autodiff; the general layout survives a TOML round trip."""
+    from jaxrail.vehicle import YAW_DAMPER_LAYOUT_COEFFICIENTS
+    p = jr.vehicles.bobo_locomotive("OI", angle_deg=0.0)
+    pg = p.replace(yaw_damper=p.yaw_damper.generalised())
+    back = load_vehicle(save_vehicle(pg, tmp_path / "g.toml"))
+    assert back.yaw_damper.layout == "general" and back.yaw_damper.coefficients.tolist() == [0.0, 1.0, 0.0]
+    assert load_vehicle(save_vehicle(p, tmp_path / "p.toml")).yaw_damper.coefficients is None
+    m = VehicleModel(pg, ContactTable.from_conicity(0.04, r0=0.625), config="lateral")
+    coeffs = jnp.asarray([YAW_DAMPER_LAYOUT_COEFFICIENTS[k] for k in ("OI", "OO", "SS", "ASS")])
+
+    def jac(co, angle):
+        mm = eqx.tree_at(lambda q: (q.params.yaw_damper.coefficients, q.params.yaw_damper.angle), m, (co, angle))
+        args = mm.inputs(200 / 3.6)
+        return jax.jacfwd(lambda x: mm.rhs(0.0, x, args))(jnp.zeros(mm.n_states))
+
+    J = jax.jit(jax.vmap(jac, in_axes=(0, None)))
+    J0, J6 = np.asarray(J(coeffs, 0.0)), np.asarray(J(coeffs, math.radians(6.0)))
+    scale = np.max(np.abs(J0))
+    for k in range(1, 4):
+        # equal up to the sign of the force state of a damper that points the other way
+        # (SS/ASS: one damper per bogie reversed against OI/OO): |J| entry by entry
+        assert np.max(np.abs(np.abs(J0[k]) - np.abs(J0[0]))) <= 1e-12 * scale
+        assert np.max(np.abs(np.abs(J6[k]) - np.abs(J6[0]))) > 1e-6 * scale
+    ev = [np.sort_complex(np.linalg.eigvals(j)) for j in J0]
+    for k in range(1, 4):
+        np.testing.assert_allclose(ev[k], ev[0], rtol=1e-9, atol=1e-9 * np.max(np.abs(ev[0])))
+    geo_i = m.layout.index("carbody.y")
+
+    def coupling(angle, co):
+        mm = eqx.tree_at(lambda q: (q.params.yaw_damper.coefficients, q.params.yaw_damper.angle), m, (co, angle))
+        P = lambda q: mm._poses(q, jnp.zeros(()), mm.inputs(30.0))[0]  # noqa: E731
+        geo = mm._geometry()
+        return jax.jacfwd(lambda q: mm._kinematics(P(q), geo)["yaw"])(jnp.zeros(mm.layout.n_coordinates))[:, geo_i]
+
+    a = math.radians(6.0)
+    value, grad = jax.jit(jax.vmap(lambda co: (coupling(a, co), jax.jacfwd(coupling)(a, co))))(coeffs)
+    np.testing.assert_allclose(np.abs(np.asarray(value)), math.sin(a), atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.asarray(grad)), math.cos(a), atol=1e-12)
 
 
 def test_prepared_rhs_equals_rhs():

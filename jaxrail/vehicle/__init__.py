@@ -14,7 +14,8 @@ from jaxrail.vehicle.idealised import RestrainedBogieModel, SingleWheelsetModel,
 from jaxrail.vehicle.inputs import RunInputs
 from jaxrail.vehicle.layout import StateLayout
 from jaxrail.vehicle.model import CONFIGS, VehicleModel, WheelRailState
-from jaxrail.vehicle.params import (YAW_DAMPER_LAYOUTS, BogieFrame, BumpStop, Carbody, ContactSettings, Damper,
+from jaxrail.vehicle.params import (YAW_DAMPER_LAYOUT_COEFFICIENTS, YAW_DAMPER_LAYOUTS, BogieFrame, BumpStop,
+                                    Carbody, ContactSettings, Damper,
                                     PrimarySuspension, SecondarySuspension, Smoothing, VehicleParams, Wheelset,
                                     YawDamper, joint_stiffness_for_series, load_vehicle, save_vehicle,
                                     series_stiffness, yaw_lateral_damping_ratio, yaw_stiffness)
@@ -22,5 +23,6 @@ from jaxrail.vehicle.params import (YAW_DAMPER_LAYOUTS, BogieFrame, BumpStop, Ca
 __all__ = ["StateLayout", "RunInputs", "SingleWheelsetModel", "RestrainedBogieModel", "single_wheelset",
            "restrained_bogie", "VehicleModel", "WheelRailState", "CONFIGS", "VehicleParams", "Wheelset",
            "BogieFrame", "Carbody", "PrimarySuspension", "SecondarySuspension", "Damper", "BumpStop", "YawDamper",
-           "ContactSettings", "Smoothing", "YAW_DAMPER_LAYOUTS", "series_stiffness", "joint_stiffness_for_series",
+           "ContactSettings", "Smoothing", "YAW_DAMPER_LAYOUTS", "YAW_DAMPER_LAYOUT_COEFFICIENTS", "series_stiffness",
+           "joint_stiffness_for_series",
            "yaw_lateral_damping_ratio", "yaw_stiffness", "load_vehicle", "save_vehicle"]

@@ -461,6 +461,11 @@ class VehicleModel(eqx.Module):
             spread = 1.0 if yd.layout == "OI" else -1.0
             pf = jnp.stack([xbr + toward_centre * yd.frame_offset, sig * b, h], axis=1)
             pc = pf + jnp.stack([toward_centre * lc, spread * sig * ls, 0 * h], axis=1)
+        elif yd.layout == "general":                                     # the layout as data
+            w, s_y, a = yd.coefficients[0], yd.coefficients[1], yd.coefficients[2]
+            e_x = w * sig + (1.0 - w) * toward_centre
+            pf = jnp.stack([xbr + e_x * (yd.frame_offset - a * lc), sig * b, h], axis=1)
+            pc = pf + jnp.stack([e_x * lc, s_y * sig * ls, 0 * h], axis=1)
         elif yd.layout == "SS":
             pf = jnp.stack([xbr + sig * yd.frame_offset, sig * b, h], axis=1)
             pc = pf + jnp.stack([sig * lc, sig * ls, 0 * h], axis=1)

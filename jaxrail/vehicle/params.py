@@ -14,6 +14,7 @@ Update parameters with ``eqx.tree_at`` or ``params.replace(path=value)``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from pathlib import Path
@@ -30,11 +31,17 @@ from jaxrail.vehicle._checks import as_leaf, check, concrete
 __all__ = [
     "Wheelset", "BogieFrame", "Carbody", "PrimarySuspension", "BumpStop", "Damper", "SecondarySuspension",
     "YawDamper", "ContactSettings", "Smoothing", "VehicleParams", "YAW_DAMPER_LAYOUTS",
+    "YAW_DAMPER_LAYOUT_COEFFICIENTS",
     "series_stiffness", "joint_stiffness_for_series", "yaw_lateral_damping_ratio", "yaw_stiffness",
     "load_vehicle", "save_vehicle",
 ]
 
 YAW_DAMPER_LAYOUTS = ("OI", "OO", "SS", "ASS")
+#: The four named layouts as the coefficients (w, s_y, a) of the ``"general"`` layout
+#: (`YawDamper`): w = 0 mirror-symmetric / 1 point-symmetric, s_y = +1 / -1 the sign of the
+#: lateral offset of the carbody end, a = 0 frame end / 1 carbody end at the reference point.
+YAW_DAMPER_LAYOUT_COEFFICIENTS = {"OI": (0.0, 1.0, 0.0), "OO": (0.0, -1.0, 0.0),
+                                  "SS": (1.0, 1.0, 0.0), "ASS": (1.0, 1.0, 1.0)}
 def _leaf():
     return eqx.field(converter=as_leaf)
 
@@ -238,6 +245,21 @@ class YawDamper(eqx.Module, _Replace):
     * ``"SS"`` skew-symmetric (point-symmetric about the bogie centre), frame ends near the
       bogie's transverse centreline;
     * ``"ASS"`` anti-skew-symmetric: point-symmetric, carbody ends near the transverse centreline.
+    * ``"general"``: the layout as data, ``coefficients`` = (w, s_y, a) (array leaf, shape
+      (3,)): per damper (side sigma = +-1, t = +1 toward the carbody centre) the longitudinal
+      direction e_x = w sigma + (1 - w) t, the lateral direction e_y = s_y sigma; the frame end
+      at (x_bogie + e_x (``frame_offset`` - a L cos(angle)), sigma b) and the carbody end
+      (e_x L cos(angle), e_y L sin(angle)) from it.  `YAW_DAMPER_LAYOUT_COEFFICIENTS` gives
+      the four named layouts (OI (0, 1, 0), OO (0, -1, 0), SS (1, 1, 0), ASS (1, 1, 1)) with
+      the same end points; `generalised` converts.  Models that differ only in their
+      coefficients share one compilation and stack into one batch (a layout study compiles
+      once instead of four times); other coefficient values have no physical meaning.
+      ``coefficients`` must be None for the named layouts.
+
+    Two identities of this geometry (tested): OO at angle alpha is OI at -alpha, and at
+    alpha = 0 the four layouts have the same eigenvalues (the damper lies along x, and the
+    longitudinal position of its end points does not enter its elongation to first order;
+    a damper that points the other way only flips the sign of its force state).
 
     The extra lateral force and torque of an inclined damper ([Li-yaw] §6.1, eq. 14) are
     not added by hand: they follow from the 3-D geometry of the element.
@@ -258,15 +280,37 @@ class YawDamper(eqx.Module, _Replace):
     layout: str = eqx.field(static=True, default="OI")
     stiffness: Float[Array, ""] = eqx.field(converter=as_leaf, default=0.0)
     maxwell: bool = eqx.field(static=True, default=True)
+    coefficients: Float[Array, " 3"] | None = eqx.field(
+        converter=lambda v: None if v is None else as_leaf(v), default=None)
 
     def __check_init__(self):
-        if self.layout not in YAW_DAMPER_LAYOUTS:
-            raise ValueError(f"YawDamper.layout must be one of {YAW_DAMPER_LAYOUTS}, got {self.layout!r}")
+        if self.layout not in (*YAW_DAMPER_LAYOUTS, "general"):
+            raise ValueError(f"YawDamper.layout must be one of {(*YAW_DAMPER_LAYOUTS, 'general')}, "
+                             f"got {self.layout!r}")
+        if self.layout == "general":
+            if self.coefficients is None or np.shape(self.coefficients) != (3,):
+                raise ValueError("YawDamper.coefficients must have shape (3,) (w, s_y, a) for layout 'general', "
+                                 f"got {None if self.coefficients is None else np.shape(self.coefficients)}")
+            c = concrete(self.coefficients)
+            if c is not None and not np.all(np.isfinite(c)):
+                raise ValueError(f"YawDamper.coefficients must be finite, got {c}")
+        elif self.coefficients is not None:
+            raise ValueError(f"YawDamper.coefficients is only used by layout 'general' (layout is {self.layout!r}); "
+                             "leave it None, or call generalised()")
         _check_fields(self, positive=("semi_spacing", "length"), nonnegative=("stiffness",), angle=(-0.5, 0.5))
         k = concrete(self.stiffness)
         if self.maxwell and k is not None and np.any(k != 0):
             raise ValueError("YawDamper.stiffness must be 0 for a Maxwell element (maxwell=True); "
                              "a parallel spring needs maxwell=False")
+
+
+    def generalised(self) -> "YawDamper":
+        """The same dampers with ``layout="general"`` and the coefficients of this layout
+        (`YAW_DAMPER_LAYOUT_COEFFICIENTS`): the same end points, the layout as data."""
+        if self.layout == "general":
+            return self
+        return dataclasses.replace(self, layout="general",
+                                   coefficients=YAW_DAMPER_LAYOUT_COEFFICIENTS[self.layout])
 
 
 class ContactSettings(eqx.Module, _Replace):
@@ -458,6 +502,8 @@ def _write_table(lines: list[str], prefix: str, d: dict) -> None:
     if prefix:
         lines.append(f"[{prefix}]")
     for k, v in scalars.items():
+        if v is None:                      # an optional field left out (its default is None)
+            continue
         lines.append(f"{k} = {_toml_value(v)}")
     lines.append("")
     for k, v in tables.items():
