@@ -20,8 +20,10 @@ by design (no vmap, the papers' sequential workflow), in the same process.
     (``sequential_extrapolated_from``).
 
 ``--quick`` (smoke test, writes bench_studies_quick.json): NSGA-II population 100 × 2 on OI and
-OO, M-DRM with N = 2 points and 1 s records (the 52-state model's compilation alone takes
-~40 s on 2 idle cores, so the quick run takes about a minute and a half there).
+OO, M-DRM of the first two parameters (k_px, c_px) with N = 2 points and 0.5 s windows (the
+52-state model's compilation, twice — batched and single — dominates: well over a minute on
+the shared 2-core machine).  ``--layouts OI`` and ``--mdrm-designs K`` time a part of the full
+studies (K designs of the M-DRM population, scaled by the design count; the JSON says so).
 Writes benchmarks/results/bench_studies.json; the machine load (1-min load average) is
 recorded at the start and end of every section, since the 2-core machine is shared.
 """
@@ -44,7 +46,8 @@ import jaxrail as jr  # noqa: E402
 from jaxrail import stability as st  # noqa: E402
 from jaxrail.contact import ContactTable  # noqa: E402
 from jaxrail.design import DesignSpace, Parameter, mdrm, nsga2  # noqa: E402
-from jaxrail.design.bogie_gsa import BogieGSAStudy, gsa_vehicle, lognormal_space  # noqa: E402
+from jaxrail.design.bogie_gsa import (INDICES, SYMMETRIC_PARAMETERS, BogieGSAStudy, gsa_vehicle,  # noqa: E402
+                                      lognormal_space)
 from jaxrail.parallel import population_map  # noqa: E402
 
 LAYOUTS = ("OI", "OO", "SS", "ASS")
@@ -124,22 +127,41 @@ def bench_nsga2(pop, gen, layouts, k_seq):
 
 
 # ----------------------------------------------------------------------------- (b) M-DRM
-def bench_mdrm(n_points, t_body, k_seq):
+def bench_mdrm(n_points, t_body, k_seq, n_params=None, designs=None):
+    """The M-DRM study; ``n_params``: only the first parameters of Table 5 (smoke test);
+    ``designs``: time only the first ``designs`` of the d·N + 1 (the full population's time is
+    then extrapolated linearly and the JSON says so)."""
     out = {"n_points": n_points, "t_body_s": t_body, "load_start": loadavg()}
     t0 = time.perf_counter()
     p = gsa_vehicle()
     model = jr.VehicleModel(p, jr.vehicles.default_contact(p))
-    space, cut = lognormal_space(model)
-    study = BogieGSAStudy(model, space, t_body=t_body)
+    params = SYMMETRIC_PARAMETERS[:n_params] if n_params else SYMMETRIC_PARAMETERS
+    space, cut = lognormal_space(model, params)
+    study = BogieGSAStudy(model, space, params, t_body=t_body)
+    n_designs = space.dimension * n_points + 1
     t = time.perf_counter()
-    res = mdrm(study, space, n_points=n_points, distribution="normal", sigma=study.sigma, cut=cut)
-    wall = time.perf_counter() - t
+    if designs is None or designs >= n_designs:
+        res = mdrm(study, space, n_points=n_points, distribution="normal", sigma=study.sigma, cut=cut)
+        total_indices = {nm: np.round(res.total[..., j], 4).tolist() for j, nm in enumerate(INDICES)}
+        wall = time.perf_counter() - t
+        timed = n_designs
+    else:                                       # the first designs of mdrm's population (the cut, then cuts of x1, ...)
+        nodes = np.polynomial.hermite_e.hermegauss(n_points)[0]
+        U = np.repeat(np.asarray(cut)[None], designs, axis=0)
+        for r in range(1, designs):
+            U[r, (r - 1) // n_points] = 0.5 + study.sigma * nodes[(r - 1) % n_points]
+        study(jnp.asarray(U))
+        timed = designs
+        wall = (time.perf_counter() - t) * n_designs / designs
+        total_indices = None
+        out["extrapolated_from_designs"] = (f"{designs} of {n_designs} designs (x 5 scenarios) run as one "
+                                            "population, the time scaled by the design count")
     setup = t - t0
-    members = res.evaluations * len(study.scenarios)
+    members = n_designs * len(study.scenarios)
     failed = int(np.sum(study.last_status != 0))
-    print(f"M-DRM: {space.dimension} parameters x {n_points} points + 1 = {res.evaluations} designs x "
+    print(f"M-DRM: {space.dimension} parameters x {n_points} points + 1 = {n_designs} designs x "
           f"{len(study.scenarios)} scenarios = {members} runs of {study.t_final:.2f} s in {wall:.1f} s "
-          f"({members * study.t_final / wall:.1f} sim-s/s; {failed} failed runs)", flush=True)
+          f"({members * study.t_final / wall:.1f} sim-s/s; {failed} failed runs; {timed} designs timed)", flush=True)
     # sequential: one run (one design, one scenario) at a time, warm
     from jaxrail.simulate import simulate
 
@@ -158,7 +180,7 @@ def bench_mdrm(n_points, t_body, k_seq):
         jax.block_until_ready(single_run(theta0 * (1.0 + 0.01 * (i + 1)), i % len(study.scenarios)).status)
     per = (time.perf_counter() - t) / k_seq
     seq = compile_seq + per * members
-    out.update(seconds=wall, setup_seconds=setup, designs=int(res.evaluations), runs=members,
+    out.update(seconds=wall, setup_seconds=setup, designs=int(n_designs), runs=members,
                t_final_s=study.t_final, dt_s=study.dt, failed_runs=failed,
                sim_seconds_per_second=members * study.t_final / wall,
                sequential_s_per_run=per, sequential_compile_s=compile_seq, sequential_seconds=seq,
@@ -166,8 +188,7 @@ def bench_mdrm(n_points, t_body, k_seq):
                sequential_extrapolated_from=f"{k_seq} runs one at a time (jaxrail.simulate, warm, no vmap, "
                                             "simulation only: the indices are not timed), times the study's runs, "
                                             "plus the single-run compilation",
-               total_indices={nm: np.round(res.total[..., j], 4).tolist() for j, nm in enumerate(
-                   __import__("jaxrail.design.bogie_gsa", fromlist=["INDICES"]).INDICES)},
+               total_indices=total_indices,
                parameters=list(space.names), scenarios=list(study.scenarios), load_end=loadavg())
     print(f"M-DRM sequential: {per:.2f} s per run -> {seq:.0f} s (extrapolated from {k_seq}); ratio "
           f"{seq / wall:.1f}", flush=True)
@@ -198,6 +219,9 @@ def main():
     ap.add_argument("--quick", action="store_true", help="smoke test (see the module docstring)")
     ap.add_argument("--only", choices=("nsga2", "mdrm"), default=None)
     ap.add_argument("--sequential", type=int, default=None, help="designs/runs timed one at a time")
+    ap.add_argument("--layouts", default=None, help="comma-separated subset of OI,OO,SS,ASS")
+    ap.add_argument("--mdrm-designs", type=int, default=None,
+                    help="time only this many of the M-DRM designs and extrapolate (the JSON says so)")
     ap.add_argument("--devices", type=int, default=None,
                     help="XLA:CPU devices (default: one per core; read by _cpu_devices at import)")
     a = ap.parse_args()
@@ -207,11 +231,16 @@ def main():
            "dtype": str(jnp.result_type(float)), "quick": a.quick, "load_start": loadavg()}
     if a.only in (None, "nsga2"):
         pop, gen, layouts = (100, 2, LAYOUTS[:2]) if a.quick else (5000, 12, LAYOUTS)
+        if a.layouts:
+            layouts = tuple(a.layouts.split(","))
         res["nsga2"] = bench_nsga2(pop, gen, layouts, a.sequential or (5 if a.quick else 50))
         res["nsga2_5000x12_seconds"] = res["nsga2"]["seconds"]
+        if len(layouts) < len(LAYOUTS):
+            res["nsga2_note"] = (f"layouts timed: {', '.join(layouts)} (of {', '.join(LAYOUTS)}); each layout is its own "
+                                 "compilation and the same number of designs")
     if a.only in (None, "mdrm"):
-        n_points, t_body = (2, 1.0) if a.quick else (12, 5.0)
-        res["mdrm"] = bench_mdrm(n_points, t_body, a.sequential or (1 if a.quick else 3))
+        n_points, t_body, n_params = (2, 0.5, 2) if a.quick else (12, 5.0, None)
+        res["mdrm"] = bench_mdrm(n_points, t_body, a.sequential or (1 if a.quick else 3), n_params, a.mdrm_designs)
         res["mdrm_study_seconds"] = res["mdrm"]["seconds"]
     res["ratio_vs_sequential"] = {k: res[k]["ratio_vs_sequential"] for k in ("nsga2", "mdrm") if k in res}
     res["load_end"] = loadavg()
