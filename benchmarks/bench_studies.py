@@ -150,12 +150,17 @@ def bench_mdrm(n_points, t_body, k_seq, n_params=None, designs=None):
         U = np.repeat(np.asarray(cut)[None], designs, axis=0)
         for r in range(1, designs):
             U[r, (r - 1) // n_points] = 0.5 + study.sigma * nodes[(r - 1) % n_points]
-        study(jnp.asarray(U))
+        study(jnp.asarray(U))                   # compilation + run
+        first = time.perf_counter() - t
+        t = time.perf_counter()
+        study(jnp.asarray(U))                   # run only
+        run = time.perf_counter() - t
         timed = designs
-        wall = (time.perf_counter() - t) * n_designs / designs
+        wall = (first - run) + run * n_designs / designs
         total_indices = None
-        out["extrapolated_from_designs"] = (f"{designs} of {n_designs} designs (x 5 scenarios) run as one "
-                                            "population, the time scaled by the design count")
+        out["extrapolated_from_designs"] = (f"{designs} of {n_designs} designs (x 5 scenarios) run twice as one "
+                                            f"population: first call {first:.1f} s (compilation + run), second "
+                                            f"{run:.1f} s; seconds = compilation + run x {n_designs}/{designs}")
     setup = t - t0
     members = n_designs * len(study.scenarios)
     failed = int(np.sum(study.last_status != 0))
@@ -168,16 +173,17 @@ def bench_mdrm(n_points, t_body, k_seq, n_params=None, designs=None):
     def single_run(theta, j):
         m = study.apply(model, theta)
         tr = jax.tree.map(lambda x: x[j], study.tracks)
-        return simulate(m, tr, float(study.speeds[j]), study.t_final, outputs=study.outputs, saveat=study.saveat,
-                        save_states=False, dt=study.dt)
+        # the speed as an array: a Python float per scenario would compile once per scenario
+        return simulate(m, tr, jnp.asarray(study.speeds)[j], study.t_final, outputs=study.outputs,
+                        saveat=study.saveat, save_states=False, dt=study.dt)
 
     theta0 = jnp.asarray(study.nominal)
     t = time.perf_counter()
     jax.block_until_ready(single_run(theta0, 0).status)
     compile_seq = time.perf_counter() - t
     t = time.perf_counter()
-    for i in range(k_seq):
-        jax.block_until_ready(single_run(theta0 * (1.0 + 0.01 * (i + 1)), i % len(study.scenarios)).status)
+    for i in range(k_seq):       # design-by-design: the other designs, the same scenario as the warm-up
+        jax.block_until_ready(single_run(theta0 * (1.0 + 0.01 * (i + 1)), 0).status)
     per = (time.perf_counter() - t) / k_seq
     seq = compile_seq + per * members
     out.update(seconds=wall, setup_seconds=setup, designs=int(n_designs), runs=members,
