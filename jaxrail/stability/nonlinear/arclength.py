@@ -111,7 +111,9 @@ def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[A
     3. **Folds**: when the tangent's p component changes sign between two accepted points,
        the next ``fold_iterations`` corrector solves are secant iterations on t_p along
        the arclength from the first of them (one corrector each, the first at the
-       arclength of the second point); then the continuation resumes.  At most ``max_folds`` folds are refined.
+       arclength of the second point; every iterate clipped to the bracketing interval);
+       the fold stored is the corrected iterate with the smallest |t_p| (``fold_ok``:
+       below 1e-8); then the continuation resumes.  At most ``max_folds`` folds are refined.
 
     The three phases share one corrector call inside one `jax.lax.while_loop`, so the
     model's rhs (and its forward-mode Jacobian through the flow) is traced and compiled
@@ -132,7 +134,8 @@ def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[A
     # fold-refinement state: w_a, t_a (start of the interval), sigma_b, secant pairs, iteration, fold count
     fold = dict(wa=w_guess, ta=t_start, sb=jnp.zeros((), dtype), s0=jnp.zeros((), dtype), f0=jnp.zeros((), dtype),
                 s1=jnp.zeros((), dtype), f1=jnp.zeros((), dtype), it=jnp.zeros((), jnp.int32),
-                nf=jnp.zeros((), jnp.int32))
+                nf=jnp.zeros((), jnp.int32), bw=w_guess, bt=t_start, bJ=nanv((N1 - 1, N1)), bm=nanv(m0.shape),
+                bf=jnp.full((), jnp.inf, dtype))
     init = dict(mode=jnp.asarray(_START, jnp.int32), k=jnp.zeros((), jnp.int32), w=w_guess, t=t_start,
                 h=jnp.asarray(h0, dtype), att=jnp.zeros((), jnp.int32), status=-jnp.ones((), jnp.int32),
                 buf=buf, fold=fold)
@@ -145,6 +148,8 @@ def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[A
         secant = fd["s1"] - fd["f1"] * (fd["s1"] - fd["s0"]) / jnp.where(fd["f1"] == fd["f0"], 1e-300,
                                                                          fd["f1"] - fd["f0"])
         sigma = jnp.where(fd["it"] == 0, fd["sb"], jnp.where(jnp.isfinite(secant), secant, 0.5 * (fd["s0"] + fd["s1"])))
+        # the fold lies between the two points that bracket it: a secant step outside is clipped
+        sigma = jnp.clip(sigma, jnp.minimum(0.0, fd["sb"]), jnp.maximum(0.0, fd["sb"]))
         w_pred = jnp.where(mode == _START, w, jnp.where(mode == _CONTINUE, w + h * t * scale,
                                                         fd["wa"] + sigma * fd["ta"] * scale))
         t_c = jnp.where(mode == _FOLD, fd["ta"], t)
@@ -197,6 +202,9 @@ def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[A
         fd.update(wa=jnp.where(is_fold, w, fd["wa"]), ta=jnp.where(is_fold, t, fd["ta"]),
                   sb=jnp.where(is_fold, sb, fd["sb"]), s0=jnp.where(is_fold, 0.0, fd["s0"]),
                   f0=jnp.where(is_fold, t[-1], fd["f0"]), it=jnp.where(is_fold, 0, fd["it"]).astype(jnp.int32))
+        # the best corrected point so far (smallest |t_p|): the second bracketing point
+        fd.update({key: jnp.where(is_fold, val, fd[key]) for key, val in
+                   (("bw", w_new), ("bt", t_new), ("bJ", J), ("bm", m_new), ("bf", jnp.abs(t_new[-1])))})
         c["fold"] = fd
         c["pending"] = jnp.where(is_fold, c["status"], -1).astype(jnp.int32)
         c["status"] = jnp.where(is_fold, -1, c["status"]).astype(jnp.int32)
@@ -213,10 +221,14 @@ def pseudo_arclength(G: Callable[[Array], tuple[Array, Array]], w_guess: Float[A
         done = (fd["it"] >= fold_iterations) | ((fd["it"] > 1) & (jnp.abs(t_new[-1]) < 1e-13)) | ~conv
         j = fd["nf"]
         b = dict(c["buf"])
-        ok = conv & (jnp.abs(t_new[-1]) < 1e-8)
+        better = conv & (jnp.abs(t_new[-1]) < fd["bf"])
+        fd.update({key: jnp.where(better, val, fd[key]) for key, val in
+                   (("bw", w_new), ("bt", t_new), ("bJ", J), ("bm", m_new), ("bf", jnp.abs(t_new[-1])))})
+        ok = fd["bf"] < 1e-8
         wr = lambda arr, v: jnp.where(done, arr.at[j].set(v), arr)
-        b["FP"], b["FT"], b["FJ"], b["FM"], b["Fok"] = (wr(b["FP"], w_new), wr(b["FT"], t_new), wr(b["FJ"], J),
-                                                        wr(b["FM"], m_new), wr(b["Fok"], ok))
+        b["FP"], b["FT"], b["FJ"], b["FM"], b["Fok"] = (wr(b["FP"], fd["bw"]), wr(b["FT"], fd["bt"]),
+                                                        wr(b["FJ"], fd["bJ"]), wr(b["FM"], fd["bm"]),
+                                                        wr(b["Fok"], ok))
         c["buf"] = b
         fd["nf"] = jnp.where(done, j + 1, j).astype(jnp.int32)
         c["fold"] = fd
