@@ -26,8 +26,8 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxrail import _linalg
-from jaxrail.stability.nonlinear.continuation import (Branch, _cycle_branch_at, _orbit_branch, _state_index,
-                                                      dynamic_options, orbit_branch)
+from jaxrail.stability.nonlinear.continuation import (EVENT_FOLD, Branch, _cycle_branch_at, _orbit_branch,
+                                                      _state_index, dynamic_options, orbit_branch)
 from jaxrail.stability.nonlinear.field import Field, SpeedField, as_field
 from jaxrail.stability.nonlinear.hopf import _critical_eigen, _hopf_point, first_lyapunov_coefficient
 from jaxrail.stability.nonlinear.shooting import flow
@@ -292,7 +292,9 @@ class CycleFold(eqx.Module):
         amplitude: the monitored state's half peak-to-peak at the fold [state units].
         refined: the secant refinement reached |t_p| < 1e-8 (the tangent's parameter
             component; the fold's speed and gradient are then exact to that order).  False:
-            the fold is the last secant iterate inside the bracketing interval.
+            ``speed`` is the more extreme parameter of the two branch points that bracket
+            the fold, and frequency, amplitude and the gradient are those of the corrected
+            iterate with the smallest |t_p| (approximate).
         status: `FOLD_STATUS` code.
         branch: the cycle `Branch` from the orbit.
     """
@@ -353,9 +355,16 @@ def cycle_fold(system, orbit, *, p_bounds, direction: float = -1.0, n_points: in
     def primal(prm):
         br, (wf, tf, Jf, scale) = _orbit_branch_jit(eqx.combine(jax.lax.stop_gradient(prm), static), args, opts)
         has = jnp.isfinite(br.folds[0])
+        refined = has & br.fold_ok[0]
+        # unrefined: the turning point is the more extreme of the two points bracketing the
+        # first fold (a corrector from the old tangent can land far round a sharp turn)
+        kf = jnp.argmax((br.events & EVENT_FOLD) != 0)
+        pa, pb = br.parameter[kf], br.parameter[jnp.minimum(kf + 1, br.parameter.shape[0] - 1)]
+        turn = jnp.where(args[4] < 0, jnp.minimum(pa, pb), jnp.maximum(pa, pb))
         status = jnp.where(br.count <= 1, FOLD_BRANCH_FAILED, jnp.where(has, FOLD_FOUND, FOLD_NOT_FOUND))
-        res = CycleFold(speed=jnp.where(has, br.folds[0], jnp.nan), frequency=jnp.where(has, 1.0 / wf[0, -2], jnp.nan),
-                        amplitude=jnp.where(has, br.fold_amplitudes[0], jnp.nan), refined=has & br.fold_ok[0],
+        res = CycleFold(speed=jnp.where(has, jnp.where(refined, br.folds[0], turn), jnp.nan),
+                        frequency=jnp.where(has, 1.0 / wf[0, -2], jnp.nan),
+                        amplitude=jnp.where(has, br.fold_amplitudes[0], jnp.nan), refined=refined,
                         status=status.astype(jnp.int32), branch=br)
         return res, (wf[0], tf[0] * scale, Jf[0], status)
 
