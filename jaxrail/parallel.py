@@ -265,11 +265,16 @@ class _Rendezvous:
             got = self._dir(f"{self.prefix}/{stage}/")
             if len(got) == self.n:       # complete: a peer's later error is met at a later point
                 return got
+            # The exit marks are read *before* the errors: a process publishes its error
+            # before it exits, so a peer seen as exited here has its error (if any) visible
+            # in the read below.  In the other order a starved poller could miss the error,
+            # then see the exit, and report "exited" for a peer that failed.
+            exited = self._dir(_EXITED)
             errors = {p: m for p, m in self._dir(f"{self.prefix}/error/").items() if p != self.me}
             if errors:
                 p, msg = min(errors.items())
                 raise PeerError(f"{self.label}: process {p} of {self.n} failed: {msg}")
-            gone = sorted(p for p in self._dir(_EXITED) if p not in got)
+            gone = sorted(p for p in exited if p not in got)
             if gone:
                 raise PeerError(f"{self.label}: process(es) {gone} of {self.n} exited before reaching this "
                                 f"population_map call's {stage!r} point (see their logs); process {self.me} "

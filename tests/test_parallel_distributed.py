@@ -208,3 +208,43 @@ def test_initialize_alone_is_a_no_op_and_bad_environment_is_named(monkeypatch):
     monkeypatch.setenv("JAX_PROCESS_ID", "0")
     with pytest.raises(ValueError, match="JAX_COORDINATOR_ADDRESS is set .* set JAX_NUM_PROCESSES"):
         initialize(quiet=True)
+
+
+class _RacingStore:
+    """A key-value store in which process 1 publishes its error and then its exit mark
+    right after the ``at``-th directory read of process 0 (the order a failing peer
+    follows), to replay every interleaving of process 0's polling loop with that peer."""
+
+    def __init__(self, at: int, prefix: str):
+        self.at, self.prefix, self.reads, self.kv = at, prefix, 0, {}
+
+    def key_value_set(self, key, value):
+        self.kv[key] = value
+
+    def key_value_dir_get(self, key):
+        self.reads += 1
+        out = [(k, v) for k, v in self.kv.items() if k.startswith(key)]
+        if self.reads == self.at:
+            self.kv[f"{self.prefix}/error/1"] = "ValueError: bad checkpoint"
+            self.kv["jaxrail/exited/1"] = "exited"
+        return out
+
+
+@pytest.mark.parametrize("at", range(1, 8))
+def test_a_peer_that_fails_then_exits_is_reported_as_failed_at_any_interleaving(monkeypatch, at):
+    """Regression (fresh-clone CI under load): process 0 polled the errors, process 1 then
+    published its error and exited, and process 0 reported 'exited' instead of the error.
+    The exit marks are now read before the errors."""
+    import types
+
+    import jaxrail.parallel as par
+
+    monkeypatch.setattr(jax, "process_index", lambda: 0)
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    holder = types.SimpleNamespace(client=None)
+    monkeypatch.setattr(par, "_distributed_state", lambda: holder)
+    holder.client = _RacingStore(0, "")
+    rv = par._Rendezvous("population_map")
+    rv.client = _RacingStore(at, rv.prefix)
+    with pytest.raises(par.PeerError, match="process 1 of 2 failed: ValueError: bad checkpoint"):
+        rv.exchange("start", "{}")
