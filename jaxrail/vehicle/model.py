@@ -69,7 +69,7 @@ class WheelRailState(eqx.Module):
     moment Mz [N m] in the contact frames, contact angle [rad], lateral contact position on
     the wheel profile [m] (the profile's y, toward the field side) and on the rail,
     semi-axes a, b [m], wear number T-gamma [N], y_rel the wheelset shift relative to the
-    rails [m] (shape (n_wheelsets,)).
+    rails [m] (shape (n_wheelsets,)), rolling_radius r [m] of each wheel at its contact.
     """
 
     Q: Array
@@ -88,6 +88,7 @@ class WheelRailState(eqx.Module):
     b: Array
     wear_number: Array
     y_rel: Array
+    rolling_radius: Array
 
 
 def _stack_tables(tables: Sequence[ContactTable]) -> ContactTable:
@@ -721,7 +722,7 @@ class VehicleModel(eqx.Module):
                             contact_angle=delta,
                             wheel_contact=jnp.stack([cl.wheel_contact_left, cr.wheel_contact_right], axis=1),
                             rail_contact=jnp.stack([cl.rail_contact_left, cr.rail_contact_right], axis=1),
-                            a=a_c, b=b_c, wear_number=cf.wear_number, y_rel=y_rel)
+                            a=a_c, b=b_c, wear_number=cf.wear_number, y_rel=y_rel, rolling_radius=r)
         return wrench, wr
 
     # ================================================================ rhs
@@ -779,8 +780,14 @@ class VehicleModel(eqx.Module):
         qdd = Qgen / mass
         rates = [qd, qdd, internal_rate]
         if self.speed_state:
-            m_eff = p.total_mass + jnp.sum(p.wheelset.spin_inertia / ((aux["r0l"] + aux["r0r"]) / 2) ** 2)
-            vdot = jnp.sum(wr.Fx) / m_eff
+            # generalised force on the distance s with the spin locked to Omega = V / r0: the
+            # contact point of wheel i moves forward at V (1 - r_i / r0) (+ the yaw term, which
+            # belongs to the yaw coordinate), so the virtual work is sum F_x,i (1 - r_i/r0) ds.
+            # (sum F_x alone omits the work of the torque that keeps Omega = V / r0, and
+            # lets a hunting vehicle gain speed; docs/model.md, "Forward speed as a state".)
+            r0 = (aux["r0l"] + aux["r0r"]) / 2
+            m_eff = p.total_mass + jnp.sum(p.wheelset.spin_inertia / r0 ** 2)
+            vdot = jnp.sum(wr.Fx * (1.0 - wr.rolling_radius / r0[:, None])) / m_eff
             rates.append(jnp.stack([vdot, V]))
         return dict(xdot=jnp.concatenate(rates), wr=wr, P=P, Pdot=Pdot, qdd=qdd, V=V, s=s, aux=aux,
                     forces=forces, d=d, geo=geo)
