@@ -183,3 +183,23 @@ def test_paper_presets():
     np.testing.assert_allclose(float(p.speed(1.0)), 700 / 3.6 - 5.56, rtol=1e-14)
     irr = T.decreasing_speed_irregularity(0)
     np.testing.assert_allclose(float(irr.s[-1] - irr.s[0]), 2 * 700 / 3.6, atol=0.5)
+
+
+def test_shifted_track_is_the_same_track():
+    """`Track.shifted(ds)` (and `Irregularity.shifted`) moves the origin: shifted(ds)(s) ==
+    track(s + ds) for the layout and the windowed irregularity, on a negative ``start`` too."""
+    irr = T.irregularity("german-high", 400.0, 3)
+    tr = T.curve(R, H, length=LB, transition=LT, direction="right", start=12.0, irregularity=irr)
+    d = 127.3                                        # past the entry transition's start: start < 0
+    sh = tr.shifted(d)
+    assert float(sh.start) == pytest.approx(12.0 - d)
+    s = jnp.linspace(-20.0, 250.0, 541)
+    a = jax.vmap(lambda x: tr(x + d))(s)
+    b = jax.vmap(sh)(s)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=0, atol=1e-12)
+    assert float(jnp.max(jnp.abs(b.alignment))) > 1e-4          # the irregularity is there
+    v, dv = irr.shifted(d)(5.0)
+    v0, dv0 = irr(5.0 + d)
+    np.testing.assert_allclose(np.asarray(v), np.asarray(v0), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(dv), np.asarray(dv0), atol=1e-15)

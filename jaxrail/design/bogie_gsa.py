@@ -30,7 +30,7 @@ from jaxrail.track.scenarios import OPERATING_SCENARIOS
 from jaxrail.track.synthesis import irregularity as synth_irregularity
 
 __all__ = ["SuspensionParameter", "SYMMETRIC_PARAMETERS", "lognormal_bounds", "lognormal_space", "gsa_vehicle",
-           "BogieGSAStudy", "INDICES"]
+           "BogieGSAStudy", "INDICES", "RUN_IN"]
 
 
 class SuspensionParameter(NamedTuple):
@@ -67,6 +67,9 @@ SYMMETRIC_PARAMETERS = (
     SuspensionParameter("k_AR", "anti-roll bar", 0.08, lambda m: m.params.secondary.antiroll_stiffness),
     SuspensionParameter("k_TR", "traction rod", 0.05, None),
 )
+
+#: the run-in modes of `BogieGSAStudy` (``run_in``)
+RUN_IN = ("nominal", "full")
 
 #: the indices `BogieGSAStudy` returns, in order (last axis of its output)
 INDICES = ("wear", "T_gamma", "sperling_y", "nmv", "sum_Y", "Y/Q", "dQ/Q")
@@ -162,13 +165,36 @@ class BogieGSAStudy:
     After a call, ``last_status`` holds the members' status codes (n, len(scenarios)).  Curves to the right
     (the paper's), cant from Table 2, a ``spectrum`` irregularity (default "german-high") from
     PRNG seed ``irregularity_seed``.
+
+    The run-in to the evaluation window (``run_in``; OS1 needs 5.3 s to reach it):
+
+    - ``"nominal"`` (default, warm start): the nominal design (the model's values, ``nominal``:
+      the cut centre of `lognormal_space`) runs the run-in once per scenario (`warm_states`)
+      up to ``t_start = t_eval - settle_warm``; every design then starts from that state at
+      ``t_start``, on the same track shifted by v t_start [m] (`Track.shifted`: the same
+      absolute positions; the model's state holds no distance, it is v t on a constant-speed
+      run), with the forces of its Maxwell dampers scaled to its own force curves, and runs
+      ``settle_warm`` + ``t_body`` s.  The evaluation window lies at the same track positions
+      as with ``"full"``; ``settle_warm`` [s] (default 1.0) is the time the transient of a
+      design started from the nominal's state has to decay before it.
+    - ``"full"``: every design runs from the start of the track (t_eval + t_body s).
+
+    Attributes (times [s], per scenario): ``t_eval``, the absolute time (from the start of the
+    track) of the evaluation window's start, on the ``saveat`` grid, the same in both modes;
+    ``t_start``, the absolute time at which the designs' runs start (0 with ``"full"``);
+    ``t_final``, the length of a design's run; ``n_eval``, the window's saved points.
     """
 
     def __init__(self, model, space: DesignSpace, parameters=SYMMETRIC_PARAMETERS, *, transition: float = 100.0,
                  t_body: float = 5.0, settle: float = 0.3, start: float = 12.0, dt: float = 1e-3,
                  saveat: float = 0.005, spectrum: str = "german-high", irregularity_seed: int = 0,
                  sigma: float = 1.0 / 6.0, scenarios=tuple(OPERATING_SCENARIOS), chunk_size: int | None = None,
-                 pad_to_chunk: bool = False):
+                 pad_to_chunk: bool = False, run_in: str = "nominal", settle_warm: float = 1.0):
+        if run_in not in RUN_IN:
+            raise ValueError(f"BogieGSAStudy: run_in must be one of {RUN_IN}, got {run_in!r}")
+        if run_in == "nominal" and getattr(model, "speed_state", False):
+            raise ValueError("BogieGSAStudy: run_in='nominal' needs a constant-speed model (speed_state=False): "
+                             "with the distance as a state the warm state would not match the shifted track")
         self.model, self.space, self.sigma, self.dt, self.saveat = model, space, sigma, dt, saveat
         self.scenarios = tuple(scenarios)
         self.groups = [p.leaves for p in parameters if p.leaves is not None]
@@ -177,21 +203,35 @@ class BogieGSAStudy:
         self.nominal = np.array([_nominal(model, g) for g in self.groups])
         self.speeds = np.array([OPERATING_SCENARIOS[k][1] / 3.6 for k in self.scenarios])
         half = float(jnp.max(jnp.abs(model.params.bogie_positions)) + jnp.max(jnp.abs(model.params.axle_positions)))
-        # time at which the rear wheelset has entered the body, plus the settling time
-        self.t_eval = np.array([(start + half + transition) / v + settle for v in self.speeds])
-        self.t_final = float(self.t_eval.max() + t_body)
+        # time at which the rear wheelset has entered the body, plus the settling time, on the save grid
+        i_eval = np.rint([((start + half + transition) / v + settle) / saveat for v in self.speeds]).astype(int)
+        self.t_eval = i_eval * saveat
+        t_final_full = float(self.t_eval.max() + t_body)
+        self.run_in, self.settle_warm = run_in, float(settle_warm)
+        if run_in == "nominal":
+            n_warm = int(round(self.settle_warm / saveat))
+            if not (n_warm >= 1 and n_warm < i_eval.min()):
+                raise ValueError(f"BogieGSAStudy: settle_warm must lie in [{saveat}, {self.t_eval.min()}) s "
+                                 f"(the earliest evaluation start), got {settle_warm}")
+            self.t_start = (i_eval - n_warm) * saveat
+        else:
+            self.t_start = np.zeros(len(self.scenarios))
+        self.t_final = float((self.t_eval - self.t_start).max() + t_body)
         self.n_eval = int(round(t_body / saveat))
-        length = float(self.speeds.max() * self.t_final + 2 * half + 10.0)
+        # the same tracks (irregularity realisation and lengths) in both modes
+        length = float(self.speeds.max() * t_final_full + 2 * half + 10.0)
         irr = synth_irregularity(spectrum, length, irregularity_seed)
         tracks = []
         for k, v in zip(self.scenarios, self.speeds):
             radius, _, cant_mm = OPERATING_SCENARIOS[k]
             tracks.append(straight(irr) if radius is None else
-                          curve(radius, cant_mm / 1000.0, length=v * self.t_final + 2 * half, transition=transition,
+                          curve(radius, cant_mm / 1000.0, length=v * t_final_full + 2 * half, transition=transition,
                                 direction="right", start=start, irregularity=irr))
         from jaxrail.simulate import stack
 
-        self.tracks = stack(tracks)
+        self.tracks = stack(tracks)                    # from the start of the track (run-in, run_in="full")
+        self.tracks_warm = stack([tr.shifted(v * t0) for tr, v, t0 in zip(tracks, self.speeds, self.t_start)])
+        self._x0 = None
         self.outputs = _signals(model.params.n_wheelsets)
         p = model.params
         n_axles = p.n_wheelsets
@@ -236,19 +276,64 @@ class BogieGSAStudy:
         return jnp.stack([jnp.maximum(*wear), jnp.maximum(*tg), w_y, nmv, sum_y, yq, dq])
 
     # ------------------------------------------------------------------ runs
+    def warm_states(self) -> np.ndarray:
+        """States (len(scenarios), n_states) of the nominal design at ``t_start`` (``run_in=
+        "nominal"``): one `simulate_batch` of the nominal on each scenario from the start of
+        the track, computed on the first call and kept.  RuntimeError if a nominal run fails."""
+        if self._x0 is None:
+            from jaxrail.simulate import simulate_batch
+
+            k = len(self.scenarios)
+            models = self._members(jnp.repeat(jnp.asarray(self.nominal, float)[None], k, axis=0))
+            sol = simulate_batch(models, self.tracks, jnp.asarray(self.speeds), float(self.t_start.max()),
+                                 stacked_model=True, track_batched=True, speed_batched=True, outputs=None,
+                                 saveat=self.saveat, save_states=True, dt=self.dt)
+            status = np.asarray(sol.status)
+            if np.any(status != 0):
+                raise RuntimeError("BogieGSAStudy: the nominal run-in failed on " + ", ".join(
+                    f"{sc} ({m})" for sc, st, m in zip(self.scenarios, status, np.atleast_1d(sol.message)) if st))
+            i0 = np.rint(self.t_start / self.saveat).astype(int)
+            self._x0 = np.asarray(sol.ys)[np.arange(k), i0]
+        return self._x0
+
+    def _member_states(self, models, x0):
+        """The nominal states ``x0`` (N, n_states) as starting states of the stacked ``models``:
+        the forces of the Maxwell (yaw, lateral) dampers, internal states, are scaled like the
+        members' force curves (damping / nominal damping), so that each damper starts at the
+        nominal's dashpot velocity on its own curve.  (The unscaled nominal force can lie
+        beyond a soft design's unloading force, on the branch of the unloaded damping, where
+        the relaxation rate series_stiffness / unloaded_damping is beyond RK4's limit at 1 ms:
+        the warm runs of c_sx and c_sy at u = 0 diverged that way.)  Displacements and
+        velocities are kept: the springs and plain dampers act on them directly."""
+        x0 = jnp.asarray(x0, float)
+        names, p0, p = self.model.state_names, self.model.params, models.params
+        for prefix, new, nom in (("yaw_damper", lambda: p.yaw_damper.damper.damping,
+                                  lambda: p0.yaw_damper.damper.damping),
+                                 ("lateral_damper", lambda: p.secondary.lateral_damper.damping,
+                                  lambda: p0.secondary.lateral_damper.damping)):
+            cols = [i for i, nm in enumerate(names) if nm.startswith(prefix) and nm.endswith(".force_kN")]
+            if cols:
+                ratio = jnp.broadcast_to(new() / nom(), (x0.shape[0],))
+                x0 = x0.at[:, jnp.asarray(cols)].multiply(ratio[:, None])
+        return x0
+
     def simulate(self, theta):
         """The n × len(scenarios) members of physical designs θ (n, d), design-major, as one
-        population: `Solution` with the leading population axis."""
+        population: `Solution` with the leading population axis; time 0 of member (i, j) is
+        the absolute time ``t_start[j]`` of scenario j (0 with ``run_in="full"``)."""
         from jaxrail.simulate import simulate_batch
 
         theta = jnp.asarray(theta, float)
         n, k = theta.shape[0], len(self.scenarios)
         models = self._members(jnp.repeat(theta, k, axis=0))
-        tracks = jax.tree.map(lambda x: jnp.tile(x, (n,) + (1,) * (x.ndim - 1)), self.tracks)
+        warm = self.run_in == "nominal"
+        tracks = jax.tree.map(lambda x: jnp.tile(x, (n,) + (1,) * (x.ndim - 1)),
+                              self.tracks_warm if warm else self.tracks)
         speeds = jnp.asarray(np.tile(self.speeds, n))
+        x0 = dict(x0=self._member_states(models, np.tile(self.warm_states(), (n, 1))), x0_batched=True) if warm else {}
         return simulate_batch(models, tracks, speeds, self.t_final, stacked_model=True, track_batched=True,
                               speed_batched=True, outputs=self.outputs, saveat=self.saveat, save_states=False,
-                              dt=self.dt, chunk_size=self.chunk_size, pad_to_chunk=self.pad_to_chunk)
+                              dt=self.dt, chunk_size=self.chunk_size, pad_to_chunk=self.pad_to_chunk, **x0)
 
     def indices(self, sol, n: int) -> np.ndarray:
         """Indices (n, len(scenarios), len(INDICES)) of a `simulate` solution; NaN for a failed
@@ -258,7 +343,7 @@ class BogieGSAStudy:
         self.last_status = status
         out = np.empty((n, k, len(INDICES)))
         for j, fn in enumerate(self._index_fns):
-            i0 = int(round(self.t_eval[j] / self.saveat))
+            i0 = int(round((self.t_eval[j] - self.t_start[j]) / self.saveat))
             sig = {s: jnp.asarray(np.asarray(sol.signal(s)).reshape(n, k, -1)[:, j, i0:i0 + self.n_eval])
                    for s in self.outputs}
             out[:, j] = np.asarray(fn(sig))

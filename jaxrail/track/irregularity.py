@@ -134,6 +134,13 @@ class Irregularity(eqx.Module):
         w, dw = self.window_weight(s)
         return w * val, dw * val + w * d1
 
+    def shifted(self, ds: ArrayLike) -> "Irregularity":
+        """The same irregularity with its origin moved ``ds`` metres forward:
+        ``irr.shifted(ds)(s) == irr(s + ds)`` (grid and window moved by -ds, samples unchanged;
+        e.g. a run that starts where another one, at s = ds, ended)."""
+        d = jnp.asarray(_f(ds), self.s.dtype)
+        return Irregularity(self.s - d, self.values, self.m, self.window_start - d, self.window_end - d, self.taper)
+
     def scaled(self, factor: ArrayLike) -> "Irregularity":
         """All channels multiplied by ``factor`` (scalar, or (4,) per channel)."""
         f = jnp.reshape(_f(factor), (-1, 1))

@@ -149,6 +149,16 @@ class Track(eqx.Module):
                           roll=roll + xl / self.rail_distance, roll_ds=roll_ds + dxl / self.rail_distance,
                           gauge=g, gauge_ds=dg, curvature=curv, curvature_ds=curv_ds)
 
+    def shifted(self, ds: ArrayLike) -> "Track":
+        """The same track with its origin moved ``ds`` metres forward: ``track.shifted(ds)(s)
+        == track(s + ds)`` for the layout and the irregularity (``start`` and the
+        irregularity's grid and window moved by -ds).  A run that starts from the state of
+        another run at the distance ds [m] continues on the same track with s = 0 there."""
+        d = _f(ds)
+        irr = None if self.irregularity is None else self.irregularity.shifted(d)
+        return Track(self.curvature_body, self.roll_body, self.start - d, self.transition, self.length,
+                     self.smoothing, self.rail_distance, irr)
+
     def with_irregularity(self, irregularity: Irregularity | None) -> "Track":
         """The same layout with another irregularity (or None for smooth track)."""
         return Track(self.curvature_body, self.roll_body, self.start, self.transition, self.length,
