@@ -13,7 +13,10 @@ by design (no vmap, the papers' sequential workflow), in the same process.
     suspension parameters of the 14 (k_TR has no counterpart in the model), lognormal inputs,
     N = 12 Gauss–Hermite points (the paper's §5.3), the five operational scenarios OS1–OS5 as
     one population of 5 (13 · 12 + 1) = 785 runs, RK4 1 ms, records of `BogieGSAStudy`'s
-    default length, compilation included.
+    default length, compilation included; with its default warm start (``run_in="nominal"``,
+    recorded in the JSON) the nominal's run-in (5 runs) is included and each record is
+    settle_warm + the window; the results recorded before the warm start ran every record from
+    the start of the track (``run_in="full"``).
 (c) ``ratio_vs_sequential``: the sequential time / the batched time, per study.  The
     sequential time is **extrapolated** from K designs run one at a time (a jitted single-design
     objective, warm, no vmap) times the number of designs; the JSON says so
@@ -170,11 +173,14 @@ def bench_mdrm(n_points, t_body, k_seq, n_params=None, designs=None):
     # sequential: one run (one design, one scenario) at a time, warm
     from jaxrail.simulate import simulate
 
+    warm = study.run_in == "nominal"          # the same run as the batched one: from the nominal's state
+
     def single_run(theta, j):
         m = study.apply(model, theta)
-        tr = jax.tree.map(lambda x: x[j], study.tracks)
+        tr = jax.tree.map(lambda x: x[j], study.tracks_warm if warm else study.tracks)
+        x0 = jnp.asarray(study.warm_states()[j]) if warm else None
         # the speed as an array: a Python float per scenario would compile once per scenario
-        return simulate(m, tr, jnp.asarray(study.speeds)[j], study.t_final, outputs=study.outputs,
+        return simulate(m, tr, jnp.asarray(study.speeds)[j], study.t_final, x0=x0, outputs=study.outputs,
                         saveat=study.saveat, save_states=False, dt=study.dt)
 
     theta0 = jnp.asarray(study.nominal)
@@ -187,7 +193,8 @@ def bench_mdrm(n_points, t_body, k_seq, n_params=None, designs=None):
     per = (time.perf_counter() - t) / k_seq
     seq = compile_seq + per * members
     out.update(seconds=wall, setup_seconds=setup, designs=int(n_designs), runs=members,
-               t_final_s=study.t_final, dt_s=study.dt, failed_runs=failed,
+               t_final_s=study.t_final, run_in=study.run_in, settle_warm_s=study.settle_warm, dt_s=study.dt,
+               failed_runs=failed,
                sim_seconds_per_second=members * study.t_final / wall,
                sequential_s_per_run=per, sequential_compile_s=compile_seq, sequential_seconds=seq,
                ratio_vs_sequential=seq / wall,

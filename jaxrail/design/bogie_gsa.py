@@ -203,10 +203,11 @@ class BogieGSAStudy:
         self.nominal = np.array([_nominal(model, g) for g in self.groups])
         self.speeds = np.array([OPERATING_SCENARIOS[k][1] / 3.6 for k in self.scenarios])
         half = float(jnp.max(jnp.abs(model.params.bogie_positions)) + jnp.max(jnp.abs(model.params.axle_positions)))
-        # time at which the rear wheelset has entered the body, plus the settling time, on the save grid
-        i_eval = np.rint([((start + half + transition) / v + settle) / saveat for v in self.speeds]).astype(int)
+        # time at which the rear wheelset has entered the body, plus the settling time; on the save grid
+        t_eval = np.array([(start + half + transition) / v + settle for v in self.speeds])
+        i_eval = np.rint(t_eval / saveat).astype(int)
         self.t_eval = i_eval * saveat
-        t_final_full = float(self.t_eval.max() + t_body)
+        t_final_full = float(t_eval.max() + t_body)       # the record of run_in="full" (sets the track lengths)
         self.run_in, self.settle_warm = run_in, float(settle_warm)
         if run_in == "nominal":
             n_warm = int(round(self.settle_warm / saveat))
@@ -216,7 +217,7 @@ class BogieGSAStudy:
             self.t_start = (i_eval - n_warm) * saveat
         else:
             self.t_start = np.zeros(len(self.scenarios))
-        self.t_final = float((self.t_eval - self.t_start).max() + t_body)
+        self.t_final = float((self.t_eval - self.t_start).max() + t_body) if run_in == "nominal" else t_final_full
         self.n_eval = int(round(t_body / saveat))
         # the same tracks (irregularity realisation and lengths) in both modes
         length = float(self.speeds.max() * t_final_full + 2 * half + 10.0)
