@@ -177,7 +177,10 @@ class BogieGSAStudy:
       ``settle_warm`` + ``t_body`` s.  The evaluation window lies at the same track positions
       as with ``"full"``; ``settle_warm`` [s] (default 1.0) is the time the transient of a
       design started from the nominal's state has to decay before it.
-    - ``"full"``: every design runs from the start of the track (t_eval + t_body s).
+    - ``"full"``: every design runs from the start of the track (t_eval + t_body s), on the
+      same tracks as before the warm start; its record now ends on the save grid (it ended at
+      the unrounded t_eval + t_body, 6.2913 s in the QUICK study, and `simulate` spread its
+      saves evenly over that: 5.0011 ms apart, the window up to 1.3 ms late).
 
     Attributes (times [s], per scenario): ``t_eval``, the absolute time (from the start of the
     track) of the evaluation window's start, on the ``saveat`` grid, the same in both modes;
@@ -217,7 +220,8 @@ class BogieGSAStudy:
             self.t_start = (i_eval - n_warm) * saveat
         else:
             self.t_start = np.zeros(len(self.scenarios))
-        self.t_final = float((self.t_eval - self.t_start).max() + t_body) if run_in == "nominal" else t_final_full
+        # on the save grid in both modes (simulate spreads its saves evenly over [0, t_final])
+        self.t_final = float((self.t_eval - self.t_start).max() + t_body)
         self.n_eval = int(round(t_body / saveat))
         # the same tracks (irregularity realisation and lengths) in both modes
         length = float(self.speeds.max() * t_final_full + 2 * half + 10.0)
