@@ -71,20 +71,22 @@ def test_run_in_rejects_bad_values():
         BogieGSAStudy(model, space, scenarios=("OS5",), settle_warm=5.0)      # OS5's window starts at 1.77 s
 
 
-TOL_CSX = (1e9,) * 7
-
-
-def test_warm_start_matches_full_run_in():
+@pytest.mark.slow
+def test_warm_start_matches_full_run_in():                # ~150 s: three compilations of the 52-state car
     """``run_in="nominal"`` (warm start from the nominal's state, shifted track) against
     ``run_in="full"`` (every design from the start of the track) on OS4 (R3200 m, 263 km/h:
-    the curve's entry transition and the irregularity are both shifted), 0.5 s windows.
+    the curve's entry transition and the irregularity are both shifted), 1 s windows.
 
-    The nominal design must reproduce the full run to round-off (the same track at the same
-    absolute positions, the same state).  A design at the M-DRM's +1σ node of the yaw damper
-    c_sx (the top parameter of most indices) starts from the nominal's state; after
-    settle_warm = 1 s its indices were measured within 0.02-1.5 % of the full run's
-    (printed below); the tolerances are about three times that, inside the spread measured
-    over the QUICK M-DRM's 26 off-centre designs (docs/design.md: 90th percentiles 0.4-5 %).
+    The nominal must reproduce the full run to round-off (the same track at the same absolute
+    positions, the same state).  Two designs at the QUICK M-DRM's ±σ nodes start from the
+    nominal's state 1 s before the window (settle_warm): the yaw damper c_sx at −σ and the
+    primary lateral stiffness k_py at +σ.  Measured here: wear 0.9 / 1.5 %, Tγ 1.0 / 2.2 %,
+    Sperling 0.2 / 0.1 %, N_MV 0.2 / 0.4 %, ΔQ/Q 0.2 / 0.4 %, (ΣY)2m and (Y/Q)2m 163 / 0.3 %
+    and 145 / 0.2 %.  The tolerances are the largest differences measured over the QUICK
+    M-DRM's 130 off-centre (design, scenario) pairs, rounded up (docs/design.md, "Warm start":
+    5.6, 5.3, 3.3, 7.7 and 4.7 %); the two peak statistics of the 2 m means are checked on the
+    k_py design only (10 %, twice the larger of their 90th percentiles, 5.0 %): c_sx −σ on OS4 is one of the
+    pairs whose peak depends on the starting state (docs/design.md).
     """
     import jaxrail as jr
     from jaxrail.design.bogie_gsa import INDICES, BogieGSAStudy
@@ -101,9 +103,12 @@ def test_warm_start_matches_full_run_in():
         out[run_in] = study(jnp.asarray(u))
         assert np.all(study.last_status == 0)
     assert study.settle_warm == 1.0 and study.t_eval[0] == pytest.approx(1.97)
-    rel = np.abs(out["nominal"] - out["full"]) / np.abs(out["full"])       # (2 designs, 1 scenario, 7)
+    rel = np.abs(out["nominal"] - out["full"]) / np.abs(out["full"])       # (3 designs, 1 scenario, 7)
     print("relative warm - full:", np.round(rel[:, 0], 6).tolist())
     assert np.all(rel[0] < 1e-6)
-    tol = dict(zip(INDICES, TOL_CSX))
-    for k, name in enumerate(INDICES):
-        assert np.all(rel[1:, 0, k] < tol[name]), (name, rel[1:, 0, k])
+    tol = {"wear": 0.06, "T_gamma": 0.06, "sperling_y": 0.04, "nmv": 0.08, "dQ/Q": 0.05}
+    for name, t in tol.items():
+        k = INDICES.index(name)
+        assert np.all(rel[1:, 0, k] < t), (name, rel[1:, 0, k])
+    for name in ("sum_Y", "Y/Q"):
+        assert rel[2, 0, INDICES.index(name)] < 0.10, (name, rel[2, 0])
