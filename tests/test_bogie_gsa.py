@@ -84,9 +84,10 @@ def test_warm_start_matches_full_run_in():                # ~150 s: three compil
     Sperling 0.2 / 0.1 %, N_MV 0.2 / 0.4 %, ΔQ/Q 0.2 / 0.4 %, (ΣY)2m and (Y/Q)2m 163 / 0.3 %
     and 145 / 0.2 %.  The tolerances are the largest differences measured over the QUICK
     M-DRM's 130 off-centre (design, scenario) pairs, rounded up (docs/design.md, "Warm start":
-    5.6, 5.3, 3.3, 7.7 and 4.7 %); the two peak statistics of the 2 m means are checked on the
-    k_py design only (10 %, twice the larger of their 90th percentiles, 5.0 %): c_sx −σ on OS4 is one of the
-    pairs whose peak depends on the starting state (docs/design.md).
+    5.6, 5.3, 3.3, 7.8 and 4.6 %); the two peak statistics of the 2 m means are checked on the
+    k_py design only (10 %; their 90th percentiles there are 1.3 and 2.2 %): on OS4 c_sx −σ is one
+    of the pairs whose peaks move by more than that, as the full run's own move when its saves
+    shift by a millisecond (docs/design.md).
     """
     import jaxrail as jr
     from jaxrail.design.bogie_gsa import INDICES, BogieGSAStudy
