@@ -68,7 +68,7 @@ def test_run_in_rejects_bad_values():
     with pytest.raises(ValueError, match="run_in"):
         BogieGSAStudy(model, space, run_in="warm")
     with pytest.raises(ValueError, match="settle_warm"):
-        BogieGSAStudy(model, space, scenarios=("OS5",), settle_warm=5.0)      # OS5's window starts at 1.77 s
+        BogieGSAStudy(model, space, scenarios=("OS5",), run_in="nominal", settle_warm=5.0)   # OS5 window at 1.77 s
 
 
 @pytest.mark.slow

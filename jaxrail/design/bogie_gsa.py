@@ -168,7 +168,12 @@ class BogieGSAStudy:
 
     The run-in to the evaluation window (``run_in``; OS1 needs 5.3 s to reach it):
 
-    - ``"nominal"`` (default, warm start): the nominal design (the model's values, ``nominal``:
+    - ``"full"`` (default) and ``"nominal"`` (warm start, opt in), described below.  The warm
+      start is validated for designs within about ±1σ of the cut centre (docs/design.md, "Warm
+      start"); at the outer Gauss–Hermite nodes of the paper's N = 12 rule the stiff yaw
+      dampers need up to ~13 s to forget the nominal's state, so the paper-size study keeps
+      ``"full"``.
+    - ``"nominal"`` (warm start): the nominal design (the model's values, ``nominal``:
       the cut centre of `lognormal_space`) runs the run-in once per scenario (`warm_states`)
       up to ``t_start = t_eval - settle_warm``; every design then starts from that state at
       ``t_start``, on the same track shifted by v t_start [m] (`Track.shifted`: the same
@@ -177,7 +182,7 @@ class BogieGSAStudy:
       ``settle_warm`` + ``t_body`` s.  The evaluation window lies at the same track positions
       as with ``"full"``; ``settle_warm`` [s] (default 1.0) is the time the transient of a
       design started from the nominal's state has to decay before it.
-    - ``"full"``: every design runs from the start of the track (t_eval + t_body s), on the
+    - ``"full"`` (default): every design runs from the start of the track (t_eval + t_body s), on the
       same tracks as before the warm start; its record now ends on the save grid (it ended at
       the unrounded t_eval + t_body, 6.2913 s in the QUICK study, and `simulate` spread its
       saves evenly over that: 5.0011 ms apart, the window up to 1.3 ms late).
@@ -192,7 +197,7 @@ class BogieGSAStudy:
                  t_body: float = 5.0, settle: float = 0.3, start: float = 12.0, dt: float = 1e-3,
                  saveat: float = 0.005, spectrum: str = "german-high", irregularity_seed: int = 0,
                  sigma: float = 1.0 / 6.0, scenarios=tuple(OPERATING_SCENARIOS), chunk_size: int | None = None,
-                 pad_to_chunk: bool = False, run_in: str = "nominal", settle_warm: float = 1.0):
+                 pad_to_chunk: bool = False, run_in: str = "full", settle_warm: float = 1.0):
         if run_in not in RUN_IN:
             raise ValueError(f"BogieGSAStudy: run_in must be one of {RUN_IN}, got {run_in!r}")
         if run_in == "nominal" and getattr(model, "speed_state", False):
