@@ -69,3 +69,20 @@ def test_a_hunting_vehicle_slows_down_and_a_centred_one_does_not(model):
     assert hunting[-1] < v0 - 2e-4          # measured 4e-4 m/s in 3 s (0.4-0.9 mm cycle)
     assert np.all(np.diff(hunting[::20]) < 1e-9)         # monotone (100 ms samples)
     assert float(M.delr(jnp.asarray(hunting), 0.005)) < 0
+
+
+def test_amplitude_crossing_interpolates_the_first_fall_below_the_threshold():
+    """The decreasing-speed method's critical speed (`amplitude_crossing`, used by
+    `decreasing_speed_method` and notebook 10): linear between the two windows around the
+    first fall, NaN when the amplitude never falls or starts below, batched over rows."""
+    from jaxrail.simulate import amplitude_crossing
+
+    v = jnp.array([100.0, 90.0, 80.0, 70.0, 60.0])
+    a = jnp.array([[10.0, 9.0, 4.0, 0.5, 0.2],      # 3.0 crossed between 80 (4.0) and 70 (0.5): 77.14
+                   [10.0, 9.0, 8.0, 7.0, 6.0],      # never below
+                   [1.0, 0.5, 0.2, 0.1, 0.0],       # below from the start
+                   [10.0, 9.0, 4.0, 0.5, 5.0]])     # regrows after the fall: the first fall counts
+    got = np.asarray(amplitude_crossing(a, v, 3.0))
+    np.testing.assert_allclose(got[[0, 3]], 80.0 - 10.0 * (4.0 - 3.0) / (4.0 - 0.5), rtol=1e-14)
+    assert np.isnan(got[1]) and np.isnan(got[2])
+    np.testing.assert_allclose(float(amplitude_crossing(a[0], v, 3.0)), got[0], rtol=0)

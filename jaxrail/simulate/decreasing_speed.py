@@ -25,7 +25,8 @@ from jaxrail.simulate.batch import simulate_batch
 from jaxrail.simulate.solution import SUCCESS
 from jaxrail.simulate.solve import simulate
 
-__all__ = ["DecreasingSpeedResult", "decreasing_speed_method", "ISEMResult", "isem", "window_amplitude"]
+__all__ = ["DecreasingSpeedResult", "decreasing_speed_method", "ISEMResult", "isem", "window_amplitude",
+           "amplitude_crossing"]
 
 
 def window_amplitude(y: Array, n_window: int) -> Array:
@@ -33,6 +34,22 @@ def window_amplitude(y: Array, n_window: int) -> Array:
     n = (y.shape[-1] // n_window) * n_window
     w = y[..., :n].reshape(y.shape[:-1] + (n // n_window, n_window))
     return 0.5 * (jnp.max(w, axis=-1) - jnp.min(w, axis=-1))
+
+
+def amplitude_crossing(amplitude: Array, speed: Array, threshold: float) -> Array:
+    """The speed where ``amplitude`` first falls below ``threshold``, linear between the
+    samples (``amplitude`` (..., n_windows), ``speed`` broadcastable to it, in the order run); NaN if
+    it never does or already starts below.  The decreasing-speed method's critical speed."""
+    amplitude = jnp.asarray(amplitude)
+    speed = jnp.broadcast_to(jnp.asarray(speed), amplitude.shape)
+    below = amplitude < threshold
+    i = jnp.argmax(below, axis=-1)[..., None]
+    j = jnp.maximum(i - 1, 0)
+    take = lambda x, k: jnp.take_along_axis(x, k, axis=-1)[..., 0]     # noqa: E731
+    a0, a1, v0, v1 = take(amplitude, j), take(amplitude, i), take(speed, j), take(speed, i)
+    w = jnp.clip((a0 - threshold) / jnp.where(a0 > a1, a0 - a1, 1.0), 0.0, 1.0)
+    found = jnp.any(below, axis=-1) & (i[..., 0] > 0)
+    return jnp.where(found, v0 + w * (v1 - v0), jnp.nan)
 
 
 class DecreasingSpeedResult(eqx.Module):
@@ -79,13 +96,8 @@ def decreasing_speed_method(model, v_start: float, v_end: float, *, deceleration
     amp = jnp.max(window_amplitude(y, nwin), axis=0)
     tc = (jnp.arange(amp.shape[0]) + 0.5) * nwin * dt
     v = v_start - deceleration * tc
-    below = amp < threshold
-    i = jnp.argmax(below)
-    any_below = jnp.any(below) & (i > 0) & (sol.status == SUCCESS)
-    a0, a1 = amp[jnp.maximum(i - 1, 0)], amp[i]
-    w = jnp.clip((a0 - threshold) / jnp.where(a0 > a1, a0 - a1, 1.0), 0.0, 1.0)
-    vc = v[jnp.maximum(i - 1, 0)] + w * (v[i] - v[jnp.maximum(i - 1, 0)])
-    return DecreasingSpeedResult(speed=v, amplitude=amp, critical_speed=jnp.where(any_below, vc, jnp.nan),
+    vc = jnp.where(sol.status == SUCCESS, amplitude_crossing(amp, v, threshold), jnp.nan)
+    return DecreasingSpeedResult(speed=v, amplitude=amp, critical_speed=vc,
                                  deceleration=jnp.asarray(deceleration), status=sol.status)
 
 
