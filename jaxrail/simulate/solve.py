@@ -159,33 +159,60 @@ def _prepared_kw(model):
     return {}
 
 
-def _save_fn(model, cfg: _Config, kw):
+def _output_fn(model, cfg: _Config, kw):
+    """``(t, y) -> (outputs, min wheel load)`` at one save point: one evaluation of the model
+    (`VehicleModel.outputs`) gives the signals and, for ``outputs="all"`` or wheel/rail names,
+    the wheel/rail state."""
     has_signals = hasattr(model, "signals")
+    both = hasattr(model, "outputs") and callable(model.outputs)
 
     def fn(t, y, args):
         out: dict[str, Array] = {}
-        sig = model.signals(t, y, args, **kw) if has_signals else {}
-        if cfg.outputs is not None:
-            if not has_signals:
+        if not has_signals:
+            if cfg.outputs is not None:
                 raise ValueError("simulate: this model has no signals(); use outputs=None")
-            if cfg.outputs in ("all", "signals"):
-                out.update(sig)
-                if cfg.outputs == "all":
-                    out.update(_wheel_rail_outputs(model.wheel_rail(t, y, args, **kw)))
-            else:
-                need_wr = any(n not in sig for n in cfg.outputs)
-                extra = _wheel_rail_outputs(model.wheel_rail(t, y, args, **kw)) if need_wr else {}
-                for n in cfg.outputs:
-                    if n in sig:
-                        out[n] = sig[n]
-                    elif n in extra:
-                        out[n] = extra[n]
-                    else:
-                        raise ValueError(f"simulate: unknown output {n!r}; the model's signals are "
-                                         f"{sorted(sig)} (+ wheel{{i}}_{{left,right}}_{{{','.join(WHEEL_RAIL_FIELDS)}}})")
-        diag = {"min_Q": _min_wheel_load(sig), "max_abs_y": jnp.max(jnp.abs(y))}
-        return dict(y=y if cfg.save_states else None, out=out, diag=diag)
+            return out, jnp.asarray(jnp.inf, y.dtype)
+        if both:
+            sig, wr = model.outputs(t, y, args, **kw)
+            wheel_rail = lambda: _wheel_rail_outputs(wr)  # noqa: E731
+        else:
+            sig = model.signals(t, y, args, **kw)
+            wheel_rail = lambda: _wheel_rail_outputs(model.wheel_rail(t, y, args, **kw))  # noqa: E731
+        if cfg.outputs in ("all", "signals"):
+            out.update(sig)
+            if cfg.outputs == "all":
+                out.update(wheel_rail())
+        elif cfg.outputs is not None:
+            need_wr = any(n not in sig for n in cfg.outputs)
+            extra = wheel_rail() if need_wr else {}
+            for n in cfg.outputs:
+                if n in sig:
+                    out[n] = sig[n]
+                elif n in extra:
+                    out[n] = extra[n]
+                else:
+                    raise ValueError(f"simulate: unknown output {n!r}; the model's signals are "
+                                     f"{sorted(sig)} (+ wheel{{i}}_{{left,right}}_{{{','.join(WHEEL_RAIL_FIELDS)}}})")
+        return out, _min_wheel_load(sig)
     return fn
+
+
+def _outputs_at_save_points(model, cfg: _Config, kw, ts, ys, reached, x0, args):
+    """The outputs at every save point, evaluated after the solve.
+
+    diffrax saves only the state (the step loop then holds one copy of the model, the rhs);
+    the outputs are one `lax.map` over the saved states, so the output evaluation is compiled
+    once (inside the loop it was compiled twice: diffrax also traces the save function for
+    the t0 == t1 case) and one wheel/rail evaluation gives signals and wheel/rail fields.
+    ``jax.checkpoint`` keeps reverse mode from storing every save point's intermediates.
+    Points not reached (a failed run) are evaluated at (0, x0) and reported as inf, as
+    diffrax reports their states."""
+    fn = jax.checkpoint(_output_fn(model, cfg, kw))
+    t_safe = jnp.where(reached, ts, jnp.zeros((), ts.dtype))
+    y_safe = jnp.where(reached[:, None], ys, x0)
+    out, min_q = jax.lax.map(lambda ty: fn(ty[0], ty[1], args), (t_safe, y_safe))
+    inf = lambda v: jnp.where(reached.reshape((-1,) + (1,) * (v.ndim - 1)), v, jnp.inf)  # noqa: E731
+    return jax.tree.map(inf, out), jnp.where(reached, min_q, jnp.inf)
 
 
 def _traced_model_ok(model, track=None):
@@ -219,24 +246,25 @@ def _solve(model, args, x0, t1, dt, rtol, atol, dtmin, save_ts, cfg: _Config, ba
     kw = _prepared_kw(model)
     term = dfx.ODETerm(lambda t, y, a: model.rhs(t, y, a, **kw))
     sol = dfx.diffeqsolve(term, cfg.solver, jnp.zeros((), dtype), t1, jnp.asarray(dt, dtype), x0, args=args,
-                          saveat=dfx.SaveAt(ts=ts, fn=_save_fn(model, cfg, kw)), stepsize_controller=controller,
+                          saveat=dfx.SaveAt(ts=ts), stepsize_controller=controller,
                           max_steps=cfg.max_steps, throw=False,
                           progress_meter=dfx.TextProgressMeter() if cfg.progress else dfx.NoProgressMeter())
-    saved = sol.ys
     # diffrax fills save points after a failure with inf: judge finiteness on the points reached
     reached = jnp.isfinite(sol.ts)
-    finite = jnp.all(jnp.where(reached, jnp.isfinite(saved["diag"]["max_abs_y"]), True))
-    finite &= jnp.all(jnp.where(reached, saved["diag"]["max_abs_y"] < cfg.divergence_limit, True))
-    for v in saved["out"].values():
+    outputs, saved_q = _outputs_at_save_points(model, cfg, kw, ts, sol.ys, reached, x0, args)
+    max_abs_y = jnp.max(jnp.abs(sol.ys), axis=1)
+    finite = jnp.all(jnp.where(reached, jnp.isfinite(max_abs_y), True))
+    finite &= jnp.all(jnp.where(reached, max_abs_y < cfg.divergence_limit, True))
+    for v in outputs.values():
         finite &= jnp.all(jnp.where(reached, jnp.isfinite(v), True))
-    min_q = jnp.min(jnp.where(reached & jnp.isfinite(saved["diag"]["min_Q"]), saved["diag"]["min_Q"], jnp.inf))
-    q_nan = jnp.any(reached & jnp.isnan(saved["diag"]["min_Q"]))
+    min_q = jnp.min(jnp.where(reached & jnp.isfinite(saved_q), saved_q, jnp.inf))
+    q_nan = jnp.any(reached & jnp.isnan(saved_q))
     min_q = jnp.where(q_nan, jnp.nan, min_q)  # a NaN run: NaN, not +inf
     finite &= ~q_nan
     status = _combine_status(sol.result, finite, min_q)
     status = jnp.where(bad_input, INVALID_INPUT, status).astype(jnp.int32)
     names = tuple(model.state_names) if hasattr(model, "state_names") else ()
-    return Solution(ts=ts, ys=saved["y"], outputs=saved["out"], status=status,
+    return Solution(ts=ts, ys=sol.ys if cfg.save_states else None, outputs=outputs, status=status,
                     num_steps=jnp.asarray(sol.stats["num_accepted_steps"], jnp.int32), min_wheel_load=min_q,
                     state_names=names)
 

@@ -817,7 +817,17 @@ class VehicleModel(eqx.Module):
         * ``wheel{i}_{left,right}_{Y,Q}`` [N], ``wheelset{i}_sum_Y`` [N], ``wheelset{i}_y``
           (relative to the rails) [m], ``wheel{i}_{left,right}_{contact_y,wear_number}``.
         """
+        return self.outputs(t, x, args, prepared=prepared)[0]
+
+    def outputs(self, t: ArrayLike, x: Array, args: RunInputs, *,
+                prepared: dict | None = None) -> tuple[dict[str, Array], WheelRailState]:
+        """``(signals(t, x, args), wheel_rail(t, x, args))`` from one evaluation of the model
+        (what `jaxrail.simulate` saves: one wheel/rail evaluation per save point, not two)."""
         ev = self._evaluate(t, x, args, prepared)
+        return self._signals_from(ev, x), ev["wr"]
+
+    def _signals_from(self, ev: dict, x: Array) -> dict[str, Array]:
+        """The `signals` dictionary from one `_evaluate` result."""
         p = self.params
         P, qdd, wr = ev["P"], ev["qdd"], ev["wr"]
         bi, pi = self._q_index()
