@@ -280,8 +280,40 @@ def _jvp_states(model, v, x_eq_array, x_eq_static, rows, phi):
     return out[0] + 1j * out[1]
 
 
+def _block_seeds(m: int, cols: np.ndarray, pattern) -> tuple[np.ndarray, np.ndarray]:
+    """Tangents (k, m) in the ``idx`` space that give the Jacobian columns ``cols``, and each
+    column's tangent (the colour; one tangent per column without a pattern)."""
+    if pattern is None:
+        colours = np.arange(cols.size)
+    else:
+        colours = column_colouring(np.asarray(pattern, dtype=bool))
+    seeds = np.zeros((int(colours.max()) + 1, m))
+    seeds[colours, cols] = 1.0
+    return seeds, colours
+
+
+def _jvp_pairs(model, speeds, tangents, x_eq_array, x_eq_static, idx):
+    """``∂rhs[idx]/∂x[idx] · t`` at each pair of a speed v and a tangent t: speeds (B,),
+    tangents (B, m) -> (B, m).  One `vmap`, so the program holds one copy of the rhs's
+    forward derivative whatever the mix of speeds and columns."""
+    ji = jnp.asarray(idx)
+
+    def one(v, t):
+        args = model.inputs(v)
+        x0 = _x_eq(model, args, x_eq_array, x_eq_static)
+        t0 = jnp.zeros((), x0.dtype)
+        f = lambda xs: model.rhs(t0, x0.at[ji].set(xs), args)[ji]  # noqa: E731
+        return jax.jvp(f, (x0[ji],), (t.astype(x0.dtype),))[1]
+
+    return jax.vmap(one)(speeds, tangents)
+
+
 def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, dtype, sparsity=None):
-    """Coefficients C (3, m, m) with A(v) = C₀ + C₁/v + C₂ v (see `critical_speed`)."""
+    """Coefficients C (3, m, m) with A(v) = C₀ + C₁/v + C₂ v (see `critical_speed`).
+
+    The fitted columns come from exact Jacobians at three speeds, the other columns
+    (``linearization="fit-velocity"``: the position and internal states) from one at the
+    middle speed: all of them as one batch of Jacobian-vector products (`_jvp_pairs`)."""
     vf = np.array([v_lo, np.sqrt(v_lo * v_hi), v_hi])
     Binv = np.linalg.inv(np.stack([np.ones(3), 1.0 / vf, vf], axis=1))   # rows: speeds
     m = idx.size
@@ -292,15 +324,30 @@ def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, d
         cols = np.asarray([j for j, i in enumerate(idx) if kinds[i] == "velocity"], dtype=int)
     rest = np.setdiff1d(np.arange(m), cols)
     block = (lambda c: None) if sparsity is None else (lambda c: sparsity.block(idx, idx[c]))  # noqa: E731
+    # (speed, tangent) pairs: the fitted block's tangents at each of the three speeds, then
+    # the rest's at the middle speed
+    pieces, speeds, tangents = [], [], []
+    for c, at in ((cols, vf), (rest, vf[1:2])):
+        if not c.size:
+            continue
+        seeds, colours = _block_seeds(m, c, block(c))
+        start = sum(len(t) for t in tangents)
+        for v in at:
+            speeds.append(np.full(len(seeds), v))
+            tangents.append(seeds)
+        pieces.append((c, colours, block(c), start, len(seeds), len(at)))
+    out = _jvp_pairs(model, jnp.asarray(np.concatenate(speeds), dtype), jnp.asarray(np.concatenate(tangents), dtype),
+                     x_eq_array, x_eq_static, idx)
     C = jnp.zeros((3, m, m), dtype)
-    if cols.size:
-        Av = jax.vmap(lambda v: _columns(model, v, x_eq_array, x_eq_static, idx, idx[cols], block(cols)))(
-            jnp.asarray(vf, dtype))
-        Cv = jnp.einsum("kj,jrc->krc", jnp.asarray(Binv, dtype), Av)
-        C = C.at[:, :, cols].set(Cv)
-    if rest.size:
-        Ar = _columns(model, jnp.asarray(vf[1], dtype), x_eq_array, x_eq_static, idx, idx[rest], block(rest))
-        C = C.at[0, :, rest].set(Ar.T)
+    for c, colours, pattern, start, k, n_speeds in pieces:
+        prods = out[start:start + k * n_speeds].reshape(n_speeds, k, m)      # (speed, colour, row)
+        J = jnp.swapaxes(prods[:, jnp.asarray(colours)], 1, 2)              # (speed, row, column)
+        if pattern is not None:
+            J = jnp.where(jnp.asarray(np.asarray(pattern, dtype=bool)), J, jnp.zeros((), dtype))
+        if n_speeds == 3:
+            C = C.at[:, :, c].set(jnp.einsum("kj,jrc->krc", jnp.asarray(Binv, dtype), J))
+        else:
+            C = C.at[0, :, c].set(J[0].T)
     return C
 
 
