@@ -152,17 +152,36 @@ def _gap(side: _Side, s: Array, y: Array, phi: Array, h: Array, zw: Array | None
     return zt - side.rail(u), u
 
 
-def _gap_and_slope(side: _Side, s: Array, y: Array, phi: Array, h: Array) -> tuple[Array, Array]:
-    zw, dzw, _ = side.wheel.evaluate(s)
+def _gap_slope_curvature(side: _Side, s: Array, y: Array, phi: Array, h: Array) -> tuple[Array, Array, Array]:
+    """The vertical gap G(s), dG/ds and d²G/ds² at wheel point s, from one evaluation of each spline.
+
+    With u(s) = y_t(s) − Y_r the rail coordinate below the wheel point (du/ds = cos φ − z_w' sin φ):
+    dG/ds = sin φ + z_w' cos φ − z_r'(u) du/ds and
+    d²G/ds² = z_w'' cos φ − z_r''(u) (du/ds)² + z_r'(u) z_w'' sin φ."""
+    return _gap_terms(side, s, y, phi, h)[:3]
+
+
+def _gap_terms(side: _Side, s: Array, y: Array, phi: Array, h: Array):
+    """``(G, dG/ds, d²G/ds², ∂G/∂φ)`` at wheel point s (see `_gap_slope_curvature`);
+    ∂G/∂φ = Y cos φ − Z sin φ + z_r'(u) (Y sin φ + Z cos φ) is the envelope-theorem slope of
+    the minimum gap at a contact point."""
+    zw, dzw, d2zw = side.wheel.evaluate(s)
     Y = side.yw + s
     Z = -side.r0 + zw
     c, sn = jnp.cos(phi), jnp.sin(phi)
     yt = y + Y * c - Z * sn
     zt = h + Y * sn + Z * c
-    zr, dzr, _ = side.rail.evaluate(yt - side.yr)
+    zr, dzr, d2zr = side.rail.evaluate(yt - side.yr)
+    du = c - dzw * sn
     g = zt - zr
-    dg = sn + dzw * c - dzr * (c - dzw * sn)
-    return g, dg
+    dg = sn + dzw * c - dzr * du
+    d2g = d2zw * c - d2zr * du * du + dzr * d2zw * sn
+    dg_dphi = Y * c - Z * sn + dzr * (Y * sn + Z * c)
+    return g, dg, d2g, dg_dphi
+
+
+def _gap_and_slope(side: _Side, s: Array, y: Array, phi: Array, h: Array) -> tuple[Array, Array]:
+    return _gap_terms(side, s, y, phi, h)[:2]
 
 
 def _pair_map(fn, left: _Side, right: _Side, args_left: tuple, args_right: tuple):
@@ -245,19 +264,14 @@ def _side_contact(side: _Side, y: Array, phi: Array, sep: float, step: float, lo
         return jnp.where(rising, lo, mid), jnp.where(rising, mid, hi)
 
     lo, hi = jax.lax.fori_loop(0, local_steps, body, (lo0, hi0))
-    curvature = jax.grad(slope)
 
     def newton(_, s_):  # quadratic finish, kept inside the final bracket
-        d = slope(s_) / curvature(s_)
+        _, dg_, d2g_ = _gap_slope_curvature(side, s_, y, phi, zero)
+        d = dg_ / d2g_
         return jnp.clip(s_ - jnp.where(jnp.isfinite(d), d, 0.0), lo, hi)
 
     s_c = jax.lax.fori_loop(0, 3, newton, 0.5 * (lo + hi))
-    g, dg = _gap_and_slope(side, s_c, y, phi, zero)
-    zw = side.wheel(s_c)
-    Y, Z = side.yw + s_c, -side.r0 + zw
-    c, sn = jnp.cos(phi), jnp.sin(phi)
-    dzr = side.rail.derivative(y + Y * c - Z * sn - side.yr)
-    dg_dphi = Y * c - Z * sn + dzr * (Y * sn + Z * c)
+    g, dg, _, dg_dphi = _gap_terms(side, s_c, y, phi, zero)
     return g, s_c, dg_dphi, gap2, jnp.abs(dg)
 
 
