@@ -370,11 +370,23 @@ class VehicleModel(eqx.Module):
             return jax.vmap(one)(tab)
         return one(tab)
 
+    def _track_inputs(self, args: RunInputs, s: Array):
+        """The track under the vehicle at carbody distance s [m]: ``(at the carbody centre,
+        at each wheelset)``, the `_track_state` dictionaries the poses need (one evaluation of
+        the track at all n_wheelsets + 1 points)."""
+        at = self._track_state(args, jnp.concatenate([jnp.reshape(s, (1,)), s + self.params.wheelset_positions()]))
+        return {k: v[0] for k, v in at.items()}, {k: v[1:] for k, v in at.items()}
+
     def _poses(self, q: Array, s: Array, args: RunInputs, geo=None):
         """Body poses (n_bodies, 6) from coordinates q at carbody distance s.
 
         Also returns the wheelset-relative quantities needed by the contact.  ``geo``: the
         parameter-only quantities of `prepare` (computed here when None)."""
+        return self._poses_on(q, self._track_inputs(args, s), geo)
+
+    def _poses_on(self, q: Array, track, geo=None):
+        """`_poses` on given track inputs (`_track_inputs`): `_evaluate` differentiates the
+        track once along s (its rate V d/ds) and linearises only this map in (q, track)."""
         if geo is None:
             geo = self.prepare()
         p = self.params
@@ -385,14 +397,13 @@ class VehicleModel(eqx.Module):
         xb = p.bogie_positions
         x_all = jnp.concatenate([xw, xb, jnp.zeros((1,), xw.dtype)])
         # ideal curve: offset and heading of the design centreline at each body (Taylor about s)
-        tr0 = self._track_state(args, s)
+        tr0, trw = track
         kap, kap_ds = tr0["curvature"], tr0["curvature_ds"]
         y_curve = kap * x_all ** 2 / 2 + kap_ds * x_all ** 3 / 6
         psi_curve = kap * x_all + kap_ds * x_all ** 2 / 2
         P = jnp.zeros((n_bodies, 6), q.dtype).at[bi, pi].add(q)
         P = P.at[:, 1].add(y_curve).at[:, 5].add(psi_curve)
         # wheelsets: constraint from the contact table
-        trw = self._track_state(args, s + xw)
         y_w = P[:nw, 1] - y_curve[:nw]
         # the rail plane is rolled by phi_t (cant + cross level) about the centreline: the
         # shift along the plane is u = y + r0 phi_t - alignment, and the axle rises by u phi_t
@@ -744,10 +755,13 @@ class VehicleModel(eqx.Module):
         nw = self.n_wheelsets
         bi, pi = self._q_index()
 
-        # one linearisation of the pose map gives the poses, their rates (incl. the track
-        # moving under the vehicle, ds/dt = V) and, transposed, the map of forces to q
-        P, pose_jvp, aux = jax.linearize(lambda q_, s_: self._poses(q_, s_, args, geo), q, s, has_aux=True)
-        Pdot = pose_jvp(qd, V)
+        # the track under the vehicle and its rate (moving at ds/dt = V), traced once; then one
+        # linearisation of the pose map in (q, track) gives the poses, their rates and,
+        # transposed, the map of forces to q (the track's own derivative is not replayed)
+        track, track_rate = jax.jvp(lambda s_: self._track_inputs(args, s_), (s,), (V,))
+        P, pose_jvp, aux = jax.linearize(lambda q_, tr_: self._poses_on(q_, tr_, geo), q, track, has_aux=True)
+        no_track = jax.tree.map(jnp.zeros_like, track)
+        Pdot = pose_jvp(qd, track_rate)
         kin = lambda P_: self._kinematics(P_, geo)  # noqa: E731
         d, kin_vjp = jax.vjp(kin, P)
         dd = jax.jvp(kin, (P,), (Pdot,))[1]
@@ -770,12 +784,12 @@ class VehicleModel(eqx.Module):
         W_nc = W_nc.at[:, 5].add(-inert[:, 5] * V ** 2 * tr0["curvature_ds"])
         # constraint slopes dz/dy, dphi/dy of every wheelset (each pose depends on its own y)
         e_y = jnp.zeros_like(q).at[self.layout.select(body_kind="wheelset", dof="y", kind="position")].set(1.0)
-        slopes = pose_jvp(e_y, jnp.zeros_like(s))
+        slopes = pose_jvp(e_y, no_track)
         wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3], f_flange_sides,
                                       geo)
         W = W_nc.at[:nw].add(wrench)
         # map pose-space forces to the coordinates (constraint included)
-        (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, jnp.zeros_like(s)), q)(W)
+        (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, no_track), q)(W)
         mass = inert[bi, pi]
         qdd = Qgen / mass
         rates = [qd, qdd, internal_rate]
