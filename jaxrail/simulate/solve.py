@@ -301,14 +301,16 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         dtmin: smallest adaptive step [s]; below it the run stops with status 2.
         saveat: save interval [s] (default 5 ms; between steps the cubic Hermite dense output,
             measured as accurate as on-grid saving at dt = 2 ms) or a 1-D
-            array of save times in [0, t_final].
+            array of save times in [0, t_final].  An interval's grid is padded inside the
+            compiled program to 2^k or 1.5 2^k points (repeats of t_final, cut off in the
+            result), so runs whose durations fall in one bucket share a compilation.
         outputs: ``"signals"`` (default: every `VehicleModel.signals` entry), ``"all"``
             (the signals plus ``wheel{i}_{left,right}_{N,xi,eta,spin,Fx,Fy,Mz,contact_angle,
             rail_contact}``: creepages, creep forces, normal loads), a sequence of names, or
             None (no signals; the wheel loads are still checked for lift-off).
         save_states: keep the full state at the save points in ``Solution.ys``.
         max_steps: step budget (default t_final/dt + 1 for fixed steps, 20 t_final/dt for
-            adaptive ones), rounded up to 2^k or 1.5 2^k so nearby t_final share a compilation.
+            adaptive ones), rounded up to a power of two so nearby t_final share a compilation.
         divergence_limit: any |state| above this (SI; kN for damper forces) counts as a
             blow-up (status 3).
         progress: diffrax text progress meter (single runs).
@@ -356,7 +358,12 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         if not interval > 0:
             raise ValueError(f"simulate: saveat interval must be > 0 s, got {interval}")
         n_save = int(round(tf / interval)) + 1
-        has_ts = False
+        # the grid padded with repeats of t_final to 2^k or 1.5 2^k points, as the step budget
+        # is, so runs of nearby durations share one compilation (at most 50 % more output
+        # evaluations, a few % of the run); the padding is cut off below
+        n_keep, n_save = n_save, _bucket(n_save)
+        save_ts = np.concatenate([tf * np.linspace(0.0, 1.0, n_keep), np.full(n_save - n_keep, tf)])
+        has_ts = True
     else:
         if np.ndim(saveat) != 1 or np.shape(saveat)[0] < 1:
             raise ValueError("simulate: saveat must be an interval [s] or a 1-D array of save times")
@@ -367,7 +374,7 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         except jax.errors.TracerArrayConversionError:
             pass
         save_ts = saveat
-        n_save = int(np.shape(saveat)[0])
+        n_save = n_keep = int(np.shape(saveat)[0])
         has_ts = True
     if isinstance(outputs, str):
         if outputs not in ("all", "signals"):
@@ -376,7 +383,9 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         outputs = tuple(outputs)
     if max_steps is None:
         n_fixed = int(math.ceil(tf / dt_f * (1 + 1e-9))) + 1
-        max_steps = _bucket(20 * n_fixed if adaptive else n_fixed)
+        # a bound only (the loop stops at t_final): the next power of two, so that most nearby
+        # durations share a compilation
+        max_steps = 2 ** math.ceil(math.log2(max(20 * n_fixed if adaptive else n_fixed, 16)))
     elif not (isinstance(max_steps, int) and max_steps > 0):
         raise ValueError(f"simulate: max_steps must be a positive int, got {max_steps!r}")
     if hasattr(model, "validate"):
@@ -398,5 +407,11 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
                   save_states=bool(save_states), has_ts=has_ts, divergence_limit=float(divergence_limit),
                   progress=bool(progress))
     f = jnp.result_type(float)
-    return _solve_jit(model, args, x0, jnp.asarray(tf, f), jnp.asarray(dt_f, f), jnp.asarray(rtol, f),
-                      jnp.asarray(atol, f), jnp.asarray(dtmin, f), save_ts, cfg, bad_input)
+    sol = _solve_jit(model, args, x0, jnp.asarray(tf, f), jnp.asarray(dt_f, f), jnp.asarray(rtol, f),
+                     jnp.asarray(atol, f), jnp.asarray(dtmin, f), save_ts, cfg, bad_input)
+    if n_keep == n_save:
+        return sol
+    cut = lambda a: None if a is None else a[:n_keep]  # noqa: E731
+    return eqx.tree_at(lambda s_: (s_.ts, s_.ys, s_.outputs), sol,
+                       (cut(sol.ts), cut(sol.ys), {k: cut(v) for k, v in sol.outputs.items()}),
+                       is_leaf=lambda a: a is None)
