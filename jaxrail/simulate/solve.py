@@ -88,7 +88,6 @@ class _Config:
     max_steps: int
     outputs: Any            # "all", "signals", None (no signals) or a tuple of names
     save_states: bool
-    has_ts: bool             # explicit save times given
     divergence_limit: float
     progress: bool
 
@@ -234,10 +233,7 @@ def _solve(model, args, x0, t1, dt, rtol, atol, dtmin, save_ts, cfg: _Config, ba
     """The traced core: one diffeqsolve plus the status checks (jit/vmap-safe)."""
     dtype = x0.dtype
     t1 = jnp.asarray(t1, dtype)
-    if cfg.has_ts:
-        ts = jnp.asarray(save_ts, dtype)
-    else:
-        ts = t1 * jnp.linspace(0.0, 1.0, cfg.n_save, dtype=dtype)
+    ts = jnp.asarray(save_ts, dtype)
     if cfg.adaptive:
         controller = dfx.PIDController(rtol=rtol, atol=atol, pcoeff=0.2, icoeff=0.4, dtmin=dtmin,
                                        force_dtmin=False)
@@ -363,7 +359,6 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
         # evaluations, a few % of the run); the padding is cut off below
         n_keep, n_save = n_save, _bucket(n_save)
         save_ts = np.concatenate([tf * np.linspace(0.0, 1.0, n_keep), np.full(n_save - n_keep, tf)])
-        has_ts = True
     else:
         if np.ndim(saveat) != 1 or np.shape(saveat)[0] < 1:
             raise ValueError("simulate: saveat must be an interval [s] or a 1-D array of save times")
@@ -375,7 +370,6 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
             pass
         save_ts = saveat
         n_save = n_keep = int(np.shape(saveat)[0])
-        has_ts = True
     if isinstance(outputs, str):
         if outputs not in ("all", "signals"):
             outputs = (outputs,)
@@ -404,7 +398,7 @@ def simulate(model, track=None, speed: Any = None, t_final: float = None, *, x0:
     if x0.shape != (model.n_states,):
         raise ValueError(f"simulate: x0 must have shape ({model.n_states},), got {x0.shape}")
     cfg = _Config(solver=solver_obj, adaptive=adaptive, n_save=n_save, max_steps=max_steps, outputs=outputs,
-                  save_states=bool(save_states), has_ts=has_ts, divergence_limit=float(divergence_limit),
+                  save_states=bool(save_states), divergence_limit=float(divergence_limit),
                   progress=bool(progress))
     f = jnp.result_type(float)
     sol = _solve_jit(model, args, x0, jnp.asarray(tf, f), jnp.asarray(dt_f, f), jnp.asarray(rtol, f),
