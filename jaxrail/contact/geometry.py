@@ -152,19 +152,14 @@ def _gap(side: _Side, s: Array, y: Array, phi: Array, h: Array, zw: Array | None
     return zt - side.rail(u), u
 
 
-def _gap_slope_curvature(side: _Side, s: Array, y: Array, phi: Array, h: Array) -> tuple[Array, Array, Array]:
-    """The vertical gap G(s), dG/ds and d²G/ds² at wheel point s, from one evaluation of each spline.
+def _gap_terms(side: _Side, s: Array, y: Array, phi: Array, h: Array):
+    """``(G, dG/ds, d²G/ds², ∂G/∂φ)`` at wheel point s, from one evaluation of each spline.
 
     With u(s) = y_t(s) − Y_r the rail coordinate below the wheel point (du/ds = cos φ − z_w' sin φ):
-    dG/ds = sin φ + z_w' cos φ − z_r'(u) du/ds and
-    d²G/ds² = z_w'' cos φ − z_r''(u) (du/ds)² + z_r'(u) z_w'' sin φ."""
-    return _gap_terms(side, s, y, phi, h)[:3]
-
-
-def _gap_terms(side: _Side, s: Array, y: Array, phi: Array, h: Array):
-    """``(G, dG/ds, d²G/ds², ∂G/∂φ)`` at wheel point s (see `_gap_slope_curvature`);
-    ∂G/∂φ = Y cos φ − Z sin φ + z_r'(u) (Y sin φ + Z cos φ) is the envelope-theorem slope of
-    the minimum gap at a contact point."""
+    dG/ds = sin φ + z_w' cos φ − z_r'(u) du/ds,
+    d²G/ds² = z_w'' cos φ − z_r''(u) (du/ds)² + z_r'(u) z_w'' sin φ (the Newton finish of the
+    contact point), and ∂G/∂φ = Y cos φ − Z sin φ + z_r'(u) (Y sin φ + Z cos φ), the
+    envelope-theorem slope of the minimum gap at a contact point."""
     zw, dzw, d2zw = side.wheel.evaluate(s)
     Y = side.yw + s
     Z = -side.r0 + zw
@@ -266,7 +261,7 @@ def _side_contact(side: _Side, y: Array, phi: Array, sep: float, step: float, lo
     lo, hi = jax.lax.fori_loop(0, local_steps, body, (lo0, hi0))
 
     def newton(_, s_):  # quadratic finish, kept inside the final bracket
-        _, dg_, d2g_ = _gap_slope_curvature(side, s_, y, phi, zero)
+        _, dg_, d2g_, _ = _gap_terms(side, s_, y, phi, zero)
         d = dg_ / d2g_
         return jnp.clip(s_ - jnp.where(jnp.isfinite(d), d, 0.0), lo, hi)
 

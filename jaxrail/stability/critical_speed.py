@@ -249,23 +249,15 @@ def _x_eq(model, args, x_eq_array, x_eq_static):
     return _resolve_x_eq(model, args, x_eq_array if x_eq_array is not None else x_eq_static)
 
 
-def _columns(model, v, x_eq_array, x_eq_static, rows, cols, pattern=None):
-    """Exact ∂rhs[rows]/∂x[cols] at speed v (the other states held at x_eq).
-
-    ``pattern``: the static boolean sparsity of that block (`Sparsity.block`); the
-    columns are then compressed by a colouring (one tangent per colour)."""
+def _columns(model, v, x_eq_array, x_eq_static, rows, cols):
+    """Exact ∂rhs[rows]/∂x[cols] at speed v (the other states held at x_eq); the
+    ``linearization="exact"`` path (the fits use `_jvp_pairs`)."""
     args = model.inputs(v)
     x0 = _x_eq(model, args, x_eq_array, x_eq_static)
     t0 = jnp.zeros((), x0.dtype)
     jr, jc = jnp.asarray(rows), jnp.asarray(cols)
     f = lambda xs: model.rhs(t0, x0.at[jc].set(xs), args)[jr]  # noqa: E731
-    if pattern is None:
-        return jax.jacfwd(f)(x0[jc])
-    pattern = np.asarray(pattern, dtype=bool)
-    colours = column_colouring(pattern)
-    seeds = jnp.asarray(np.eye(int(colours.max()) + 1)[colours].T, x0.dtype)   # (colours, cols)
-    out = jax.vmap(lambda t: jax.jvp(f, (x0[jc],), (t,))[1])(seeds)          # (colours, rows)
-    return jnp.where(jnp.asarray(pattern), out[jnp.asarray(colours)].T, jnp.zeros((), x0.dtype))
+    return jax.jacfwd(f)(x0[jc])
 
 
 def _jvp_states(model, v, x_eq_array, x_eq_static, rows, phi):
