@@ -52,6 +52,17 @@ def test_idealised_analytic_critical_speed(factory, overrides):
     assert r.kind == kind
 
 
+@pytest.mark.parametrize("linearization", ["fit", "exact"])
+def test_every_linearization_gives_the_analytic_critical_speed(linearization):
+    """The two non-default linearisations (the fit in every column; an exact Jacobian at every
+    sweep point and Newton step) against the closed form, as the default is checked above."""
+    model = jr.vehicles.restrained_bogie()
+    vc = float(model.analytic_critical_speed())
+    r = st.critical_speed(model, bracket=(5.0, 400.0), linearization=linearization)
+    assert bool(r.converged)
+    assert abs(float(r.speed) - vc) / vc < 1e-9
+
+
 @pytest.mark.parametrize("factory", [jr.vehicles.single_wheelset, jr.vehicles.restrained_bogie])
 def test_idealised_gradient_matches_analytic(factory):
     model = factory()
