@@ -22,7 +22,9 @@ from jaxrail._config import cache_line, default_cache_dir
 ROOT = Path(__file__).resolve().parents[1]
 
 # A lateral high-speed car on a linear table: its rhs compiles in about a second, and the
-# minimum compile time is set to 0 so that every program is written.
+# minimum compile time is set to 0 so that every program is written.  The short simulation
+# checks that `simulate`'s program is written too (JAX skips programs with host callbacks,
+# which diffrax's argument checks were before jaxrail._host_free).
 _PROGRAM = r"""
 import json, sys
 import jax, jax.numpy as jnp
@@ -33,7 +35,9 @@ m = jr.VehicleModel(p, jr.contact.ContactTable.from_conicity(0.18, r0=float(p.wh
 args = m.inputs(300 / 3.6)
 x = jnp.linspace(-1e-3, 1e-3, m.n_states)
 f = jax.jit(lambda x: m.rhs(0.0, x, args))
+sol = jr.simulate(m, None, 300 / 3.6, 0.05, x0=x, saveat=0.01)
 print(json.dumps({"cache_dir": cache_dir(), "rhs": f(x).tobytes().hex(),
+                  "simulate": b"".join([sol.ys.tobytes()] + [v.tobytes() for _, v in sorted(sol.outputs.items())]).hex(),
                   "min_s": jax.config.jax_persistent_cache_min_compile_time_secs}))
 """
 
@@ -84,8 +88,10 @@ def test_cached_program_is_bitwise_identical_and_another_flag_is_not_reused(tmp_
     assert first["cache_dir"] == str(folder) and first["min_s"] == 0.0
     written = _entries(folder)
     assert len(written) >= 1                                     # the rhs (and its helpers) were written
+    assert any(name.startswith("jit__solve-") for name in written)   # the simulation program too
     second = _fresh_process({}, tmp_path)
     assert second["rhs"] == first["rhs"]                         # bitwise the same float64 bytes
+    assert second["simulate"] == first["simulate"]
     assert _entries(folder) == written                           # read, nothing compiled again
     other = flags.replace("--xla_backend_optimization_level=1", "") + " --xla_backend_optimization_level=0"
     third = _fresh_process({"XLA_FLAGS": other.strip()}, tmp_path)

@@ -387,6 +387,23 @@ def test_batched_negative_mass_gives_invalid_status():
     assert list(np.asarray(sol.status)) == [SUCCESS, INVALID_INPUT]
 
 
+def test_batched_save_times_outside_the_run_or_decreasing_give_invalid_status():
+    """Save times given as traced data cannot be checked in Python: a decreasing grid or one
+    outside [0, t_final] is INVALID_INPUT for that batch element (diffrax's own checks are
+    pure under jaxrail, so they neither raise nor stop the program from being cached), and
+    the good element's samples equal an unbatched run's."""
+    from jaxrail.simulate import INVALID_INPUT, SUCCESS, simulate
+    m = _LoadedWheelset.make()
+    x0 = jnp.asarray([1e-3, 0.0, 0.0, 0.0])
+    grids = jnp.asarray([[0.0, 0.02, 0.05], [0.0, 0.03, 0.02], [0.0, 0.02, 0.07]])
+    sol = jax.vmap(lambda ts: simulate(m, None, 30.0, 0.05, x0=x0, saveat=ts, outputs=None))(grids)
+    assert list(np.asarray(sol.status)) == [SUCCESS, INVALID_INPUT, INVALID_INPUT]
+    one = simulate(m, None, 30.0, 0.05, x0=x0, saveat=np.asarray(grids[0]), outputs=None)
+    np.testing.assert_allclose(sol.ys[0], one.ys, rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="non-decreasing and within"):
+        simulate(m, None, 30.0, 0.05, x0=x0, saveat=np.asarray(grids[1]), outputs=None)
+
+
 # ----------------------------------------------------------------------------- (3) profile loader
 def _csv(path, ys, zs):
     path.write_text("y_mm,z_mm\n" + "\n".join(f"{a},{b}" for a, b in zip(ys, zs)) + "\n")

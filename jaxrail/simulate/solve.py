@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from jaxrail._host_free import errors_as_nan
 from jaxrail.simulate.solution import INVALID_INPUT, Solution, _combine_status
 
 __all__ = ["simulate", "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS"]
@@ -241,10 +242,18 @@ def _solve(model, args, x0, t1, dt, rtol, atol, dtmin, save_ts, cfg: _Config, ba
         controller = dfx.ConstantStepSize()
     kw = _prepared_kw(model)
     term = dfx.ODETerm(lambda t, y, a: model.rhs(t, y, a, **kw))
-    sol = dfx.diffeqsolve(term, cfg.solver, jnp.zeros((), dtype), t1, jnp.asarray(dt, dtype), x0, args=args,
-                          saveat=dfx.SaveAt(ts=ts), stepsize_controller=controller,
-                          max_steps=cfg.max_steps, throw=False,
-                          progress_meter=dfx.TextProgressMeter() if cfg.progress else dfx.NoProgressMeter())
+    # diffrax's argument checks as pure operations, so that the program has no host callback
+    # and enters the persistent cache (jaxrail._host_free).  Under vmap such a check is
+    # reduced over the batch, so it must never fire: traced save times that are decreasing or
+    # outside [0, t1] (concrete ones were refused in `simulate`) make *this* element
+    # INVALID_INPUT and are replaced by a valid grid for the solve.
+    bad_input = bad_input | jnp.any(ts[1:] < ts[:-1]) | jnp.any(ts < 0) | jnp.any(ts > t1)
+    ts = jnp.clip(jax.lax.cummax(ts), 0.0, t1)
+    with errors_as_nan():
+        sol = dfx.diffeqsolve(term, cfg.solver, jnp.zeros((), dtype), t1, jnp.asarray(dt, dtype), x0,
+                              args=args, saveat=dfx.SaveAt(ts=ts), stepsize_controller=controller,
+                              max_steps=cfg.max_steps, throw=False,
+                              progress_meter=dfx.TextProgressMeter() if cfg.progress else dfx.NoProgressMeter())
     # diffrax fills save points after a failure with inf: judge finiteness on the points reached
     reached = jnp.isfinite(sol.ts)
     outputs, saved_q = _outputs_at_save_points(model, cfg, kw, ts, sol.ys, reached, x0, args)
