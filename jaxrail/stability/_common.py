@@ -20,6 +20,8 @@ def float_dtype():
 
 def check_speed(speed, name: str = "speed") -> None:
     """ValueError naming ``name`` for a concrete speed that is not finite and > 0 m/s."""
+    if isinstance(speed, jax.core.Tracer):   # before trying: a failed conversion costs O(program)
+        return
     try:
         v = np.asarray(speed, dtype=float)
     except Exception:  # traced

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
@@ -15,7 +16,13 @@ def as_leaf(value: ArrayLike) -> Array:
 
 
 def concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or None when it is traced (no check possible)."""
+    """``x`` as a NumPy array, or None when it is traced (no check possible).
+
+    A tracer is recognised before the conversion is tried: JAX builds the message of the
+    failed conversion by walking the whole program traced so far, which made the ~280
+    checks of a vehicle's parameters cost 16 s of a 24 s `critical_speed` trace."""
+    if isinstance(x, jax.core.Tracer):
+        return None
     try:
         return np.asarray(x)
     except Exception:

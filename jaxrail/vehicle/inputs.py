@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
@@ -32,6 +33,8 @@ class RunInputs(eqx.Module):
     def __check_init__(self):
         if isinstance(self.speed, (int, float, np.ndarray)) or (hasattr(self.speed, "shape")
                                                                and not hasattr(self.speed, "speed")):
+            if isinstance(self.speed, jax.core.Tracer):   # a failed conversion costs O(program)
+                return
             try:
                 v = np.asarray(self.speed)
             except Exception:  # traced
