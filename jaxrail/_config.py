@@ -16,8 +16,13 @@ Persistent compilation cache
     - a cache the caller configured for JAX itself (``JAX_COMPILATION_CACHE_DIR`` or
       ``jax.config.update("jax_compilation_cache_dir", ...)`` before importing jaxrail)
       is left as it is (the test suite uses its own per-session directory this way);
-    - only programs that took at least ``JAXRAIL_CACHE_MIN_COMPILE_S`` seconds (default
-      1 s) to compile are written, so the many small programs are not.
+    - every program is written (``JAXRAIL_CACHE_MIN_COMPILE_S``, default 0 s, sets a
+      minimum compile time instead).  The small ones matter: the ~270 programs of 20-50 ms
+      (eager array operations on new shapes, small jitted helpers) took 7-10 s of a
+      second ``jaxrail demo --quick`` at JAX's own 1 s threshold, and about 0.7 s to read back;
+    - the folder is not bounded (JAX's size bound needs the ``filelock`` package and scans
+      the folder on every write); the demo writes about 10 MB, and the folder can be
+      deleted at any time.
 
     JAX keys each entry on the program, the jax/jaxlib versions, the backend and the XLA
     flags, so an upgrade or another flag never reuses a stale entry.  The cache is trusted
@@ -33,7 +38,7 @@ from typing import Optional
 import jax
 
 _OFF = {"0", "false", "no", "off"}
-DEFAULT_MIN_COMPILE_S = 1.0
+DEFAULT_MIN_COMPILE_S = 0.0
 
 
 def _x64_requested() -> bool:
