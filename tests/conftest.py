@@ -48,6 +48,12 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     _CACHE = tempfile.mkdtemp(prefix="jaxrail-test-xla-cache-")
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
     atexit.register(shutil.rmtree, _CACHE, True)
+# Every program is written, as jaxrail's own default does (JAX's default writes only those
+# that took >= 1 s): after `jax.clear_caches()` between modules, and in every notebook kernel,
+# the hundreds of 20-50 ms programs (eager operations on new shapes, small helpers) are read
+# back in a few ms each instead of compiled again.  A read that races a concurrent write of
+# the same entry only warns and compiles (jax._src.compiler._cache_read).
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 
 # Files that compile the same programs, kept on one pytest-xdist worker and run one after the
