@@ -195,10 +195,10 @@ def _env(cache: str | None) -> dict:
     return env
 
 
-def _fresh(entry: str, quick: bool) -> dict:
+def _fresh(entry: str, quick: bool, cache: str | None = None) -> dict:
     cmd = [sys.executable, __file__, "--child", entry] + (["--quick"] if quick else [])
     load0 = os.getloadavg()[0]
-    res = subprocess.run(cmd, env=_env(None), capture_output=True, text=True)
+    res = subprocess.run(cmd, env=_env(cache), capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"{entry} failed:\n{res.stderr[-3000:]}")
     out = json.loads(res.stdout.strip().splitlines()[-1])
@@ -228,6 +228,11 @@ def main(argv=None):
     ap.add_argument("--demo", action=argparse.BooleanOptionalAction, default=None,
                     help="also time two `jaxrail demo --quick` runs (default: on without --quick)")
     ap.add_argument("--entries", default=",".join(ENTRIES), help="comma-separated subset of " + ", ".join(ENTRIES))
+    ap.add_argument("--cached", action="store_true",
+                    help="also run each entry in two more fresh processes sharing a new cache folder: the "
+                         "second one's compile is what a user's later runs pay (key compile_cached_seconds.<entry>)")
+    ap.add_argument("--output", default=None, help="JSON file name under benchmarks/results/ "
+                    "(default bench_compile[_quick].json)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
@@ -252,6 +257,14 @@ def main(argv=None):
         cs = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
         print(f"{e:26s} {cs:>11s} {eq:>10s} {r['method']:>26s} "
               f"{r['load_before']:4.1f}/{r['load_after']:<4.1f} {r.get('note', '')}", flush=True)
+        if a.cached and r["compile_s"] is not None:
+            with tempfile.TemporaryDirectory(prefix="bench-compile-cache-") as tmp:
+                _fresh(e, a.quick, tmp)                      # writes the cache
+                rc = _fresh(e, a.quick, tmp)                 # reads it
+            result["entries"][e]["cached"] = rc
+            result[f"compile_cached_seconds.{e}"] = rc["compile_s"]
+            print(f"{'  ' + e + ' (cached)':26s} {rc['compile_s']:11.1f} {'':>10s} {'second process':>26s} "
+                  f"{rc['load_before']:4.1f}/{rc['load_after']:<4.1f}", flush=True)
     demo = (not a.quick) if a.demo is None else a.demo
     result.update({"demo_first_s": None, "demo_second_s": None})
     if demo:
@@ -263,7 +276,7 @@ def main(argv=None):
               f"{result['demo_summary_identical']}")
     result["load_average_end"] = list(os.getloadavg())
     RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / ("bench_compile_quick.json" if a.quick else "bench_compile.json")
+    path = RESULTS / (a.output or ("bench_compile_quick.json" if a.quick else "bench_compile.json"))
     path.write_text(json.dumps(result, indent=2))
     print(f"wrote {path}")
 
