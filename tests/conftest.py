@@ -48,12 +48,13 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     _CACHE = tempfile.mkdtemp(prefix="jaxrail-test-xla-cache-")
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
     atexit.register(shutil.rmtree, _CACHE, True)
-# Every program is written, as jaxrail's own default does (JAX's default writes only those
-# that took >= 1 s): after `jax.clear_caches()` between modules, and in every notebook kernel,
-# the hundreds of 20-50 ms programs (eager operations on new shapes, small helpers) are read
-# back in a few ms each instead of compiled again.  A read that races a concurrent write of
-# the same entry only warns and compiles (jax._src.compiler._cache_read).
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+# The suite keeps JAX's own 1 s minimum compile time (jaxrail's default for users is 0 s).
+# Measured from a fresh clone (2026-12-25): with 0 s (and that day's other changes) 582
+# passed in 40:34, against 39:08 the day before at 1 s: no gain, as the suite's cost is its
+# big programs, each compiled by one test; and there was one
+# "Error reading persistent compilation cache entry ... truncated stream" warning: JAX
+# writes entries without a lock, and a read that races a write of the same small program
+# by the other worker warns and compiles.
 
 
 # Files that compile the same programs, kept on one pytest-xdist worker and run one after the
