@@ -7,18 +7,9 @@ fall back to the shape for tracers (a repr inside ``jit``).
 
 from __future__ import annotations
 
-import jax
 import numpy as np
 
-
-def concrete(x):
-    """``np.asarray(x)``, or None for a tracer or other abstract value."""
-    if isinstance(x, jax.core.Tracer):   # before trying: a failed conversion costs O(program)
-        return None
-    try:
-        return np.asarray(x)
-    except Exception:  # jax tracers raise a TracerArrayConversionError (or similar)
-        return None
+from jaxrail._validate import concrete  # noqa: F401  (used by the result reprs)
 
 
 def fmt(x, spec: str = ".4g", unit: str = "") -> str:

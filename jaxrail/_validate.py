@@ -23,7 +23,7 @@ import dataclasses
 
 import equinox as eqx
 
-__all__ = ["validate", "skip_validation", "traced_valid", "note_traced", "has_tracer"]
+__all__ = ["validate", "skip_validation", "traced_valid", "note_traced", "has_tracer", "concrete"]
 
 _SKIP = [0]
 _COLLECT: list[list] = []
@@ -111,3 +111,20 @@ def has_tracer(tree) -> bool:
     import jax
 
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def concrete(x):
+    """``np.asarray(x)``, or None for a tracer or another value with no concrete array.
+
+    A tracer is recognised before the conversion is tried: JAX builds the message of a
+    failed conversion by walking the whole program traced so far, which made the ~280
+    parameter checks of the high-speed car cost 16 s of a 24 s `critical_speed` trace."""
+    import jax
+    import numpy as np
+
+    if isinstance(x, jax.core.Tracer):
+        return None
+    try:
+        return np.asarray(x)
+    except Exception:  # other abstract values
+        return None

@@ -20,11 +20,14 @@ def float_dtype():
 
 def check_speed(speed, name: str = "speed") -> None:
     """ValueError naming ``name`` for a concrete speed that is not finite and > 0 m/s."""
-    if isinstance(speed, jax.core.Tracer):   # before trying: a failed conversion costs O(program)
+    from jaxrail._validate import concrete
+
+    v = concrete(speed)
+    if v is None:  # traced
         return
     try:
-        v = np.asarray(speed, dtype=float)
-    except Exception:  # traced
+        v = v.astype(float)
+    except (TypeError, ValueError):  # not a number (e.g. a speed profile): not checked here
         return
     if not np.all(np.isfinite(v)) or np.any(v <= 0):
         raise ValueError(f"{name} must be finite and > 0 m/s, got {v}")

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
+
+from jaxrail._validate import concrete  # noqa: F401  (re-exported: vehicle modules import it from here)
 
 
 def as_leaf(value: ArrayLike) -> Array:
@@ -13,20 +14,6 @@ def as_leaf(value: ArrayLike) -> Array:
     if hasattr(value, "dtype") and jnp.issubdtype(value.dtype, jnp.floating):
         return jnp.asarray(value)
     return jnp.asarray(value, dtype=jnp.result_type(float))
-
-
-def concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or None when it is traced (no check possible).
-
-    A tracer is recognised before the conversion is tried: JAX builds the message of the
-    failed conversion by walking the whole program traced so far, which made the ~280
-    checks of a vehicle's parameters cost 16 s of a 24 s `critical_speed` trace."""
-    if isinstance(x, jax.core.Tracer):
-        return None
-    try:
-        return np.asarray(x)
-    except Exception:
-        return None
 
 
 def check(owner: str, name: str, value, *, positive: bool = False, nonnegative: bool = False,

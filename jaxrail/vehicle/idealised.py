@@ -24,10 +24,11 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
+
+from jaxrail._validate import concrete
 
 from jaxrail.vehicle.inputs import RunInputs
 from jaxrail.vehicle.layout import StateLayout
@@ -39,11 +40,8 @@ _FIELDS = ("mass", "yaw_inertia", "ky", "kpsi", "f11", "f22", "r0", "l0", "conic
 
 def _leaf(value: ArrayLike, name: str, owner: str, *, positive: bool = True, allow_zero: bool = False) -> Array:
     x = jnp.asarray(value, dtype=jnp.result_type(float))
-    try:
-        if isinstance(x, jax.core.Tracer):   # before trying: a failed conversion costs O(program)
-            raise TypeError
-        v = np.asarray(x)
-    except Exception:  # traced under jit/vmap: the strict part becomes a status (traced_valid)
+    v = concrete(x)
+    if v is None:  # traced under jit/vmap: the strict part becomes a status (traced_valid)
         from jaxrail._validate import note_traced
         note_traced(jnp.isfinite(x) & (x > 0) if positive and not allow_zero else jnp.isfinite(x))
         return x

@@ -5,10 +5,11 @@ from __future__ import annotations
 from typing import Any
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
+
+from jaxrail._validate import concrete
 
 __all__ = ["RunInputs"]
 
@@ -33,11 +34,8 @@ class RunInputs(eqx.Module):
     def __check_init__(self):
         if isinstance(self.speed, (int, float, np.ndarray)) or (hasattr(self.speed, "shape")
                                                                and not hasattr(self.speed, "speed")):
-            if isinstance(self.speed, jax.core.Tracer):   # a failed conversion costs O(program)
-                return
-            try:
-                v = np.asarray(self.speed)
-            except Exception:  # traced
+            v = concrete(self.speed)
+            if v is None:  # traced
                 return
             if v.dtype != object and (not np.all(np.isfinite(v)) or np.any(v <= 0)):
                 raise ValueError(f"RunInputs.speed must be finite and > 0 m/s, got {v}")
