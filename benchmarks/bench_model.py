@@ -13,6 +13,9 @@ the S1002/UIC60 1:40 contact table with Polach creep, all in one process:
 
 (c) ``rhs`` with the table's contact patch tabulated (``contact.tabulate_patch``: Hertz
     semi-axes and Kalker coefficients at the nodes), batch 1 and batched, beside (a).
+(d) the same with ``kinematics="small_angle"`` (keys ``rhs_us_fast``, ``rhs_batch_us_fast``,
+    ``rhs_batch_us_fast_tabulated_patch``, ``jacobians_per_s_fast``), the exact batched rhs
+    timed again beside it (``rhs_speedup_fast``) and the design Jacobians compared.
 
 Prints a table and writes benchmarks/results/bench_model.json with keys ``n_states``,
 ``rhs_us``, ``rhs_us_tabulated_patch``, ``jacobians_per_s`` (and more).  ``--quick`` (under a minute): batch 128 and 32
@@ -85,6 +88,15 @@ def main(argv=None):
                                 jr.contact.Polach())
     t_rhs1_tab = _time(rhs1, model_tab, x, min_time=min_time)
     t_rhsb_tab = _time(rhsb, model_tab, xs, min_time=min_time)
+    # (d) the small-angle kinematics (VehicleModel(kinematics="small_angle")): constant
+    # connection Jacobian B and preload geometric stiffness G, here from prepare() once
+    # per call as the plain rows do; with and without the tabulated patch
+    fast = jr.VehicleModel(params, table, jr.contact.Polach(), kinematics="small_angle")
+    fast_tab = jr.VehicleModel(params, model_tab.contact, jr.contact.Polach(), kinematics="small_angle")
+    t_rhs1_fast = _time(rhs1, fast, x, min_time=min_time)
+    t_rhsb_fast = _time(rhsb, fast, xs, min_time=min_time)
+    t_rhsb_fast_tab = _time(rhsb, fast_tab, xs, min_time=min_time)
+    t_rhsb_again = _time(rhsb, model, xs, min_time=min_time)          # exact again, interleaved
 
     jac1 = eqx.filter_jit(lambda m, x: jax.jacfwd(lambda x: m.rhs(0.0, x, args))(x))
     h = jnp.asarray(np.where(np.asarray(lay.kinds) == "internal", 1e-4, 1e-7))
@@ -108,6 +120,13 @@ def main(argv=None):
         lambda x: design(c, k).rhs(0.0, x, args))(x0))(cs, kxs))
     fdb = eqx.filter_jit(lambda cs, kxs: jax.vmap(lambda c, k: fd(design(c, k), x0))(cs, kxs))
     t_jacb = _time(jacb, cs, kxs, min_time=min_time, max_reps=50)
+    x0f = fast.equilibrium_state(args)
+    jacb_fast = eqx.filter_jit(lambda cs, kxs: jax.vmap(lambda c, k: jax.jacfwd(lambda x: eqx.tree_at(
+        lambda m: (m.params.yaw_damper.damper.damping, m.params.primary.kx), fast, (c, k)).rhs(0.0, x, args))(x0f))(
+        cs, kxs))
+    t_jacb_fast = _time(jacb_fast, cs, kxs, min_time=min_time, max_reps=50)
+    jac_fast_rel = float(np.max(np.abs(np.asarray(jacb_fast(cs, kxs)) - np.asarray(jacb(cs, kxs))))
+                         / np.max(np.abs(np.asarray(jacb(cs, kxs)))))
     t_fdb = _time(fdb, cs, kxs, min_time=min_time, max_reps=50)
     # jacfwd vs central FD: at the random state (full run) or at the first design (--quick)
     J, Jfd = ((np.asarray(jacb(cs, kxs))[0], np.asarray(fdb(cs, kxs))[0]) if a.quick
@@ -122,9 +141,17 @@ def main(argv=None):
          f"{batch / t_rhsb_tab:.3g}/s"),
         (f"rhs prepared, batch {batch}", f"{t_rhsp / batch * 1e6:.2f} us/eval",
          f"{batch / t_rhsp:.3g}/s  (plain again: {t_rhsb2 / batch * 1e6:.2f} us)"),
+        ("rhs small-angle, batch 1", f"{t_rhs1_fast * 1e6:.1f} us/eval", f"{1 / t_rhs1_fast:.3g}/s"),
+        (f"rhs small-angle, batch {batch}", f"{t_rhsb_fast / batch * 1e6:.2f} us/eval",
+         f"{batch / t_rhsb_fast:.3g}/s  (exact again: {t_rhsb_again / batch * 1e6:.2f} us, "
+         f"{t_rhsb_again / t_rhsb_fast:.2f}x)"),
+        (f"rhs small-angle tabulated patch, batch {batch}", f"{t_rhsb_fast_tab / batch * 1e6:.2f} us/eval",
+         f"{batch / t_rhsb_fast_tab:.3g}/s  ({t_rhsb_again / t_rhsb_fast_tab:.2f}x exact)"),
         ("jacfwd, batch 1", f"{t_jac1 * 1e3:.2f} ms", f"{1 / t_jac1:.3g}/s"),
         ("central FD, batch 1", f"{t_fd1 * 1e3:.2f} ms", f"{1 / t_fd1:.3g}/s  (max rel diff {rel:.1e})"),
         (f"jacfwd, {n_designs} designs", f"{t_jacb / n_designs * 1e3:.3f} ms/design", f"{n_designs / t_jacb:.3g}/s"),
+        (f"jacfwd small-angle, {n_designs} designs", f"{t_jacb_fast / n_designs * 1e3:.3f} ms/design",
+         f"{n_designs / t_jacb_fast:.3g}/s  (max rel diff vs exact {jac_fast_rel:.1e})"),
         (f"central FD, {n_designs} designs", f"{t_fdb / n_designs * 1e3:.3f} ms/design", f"{n_designs / t_fdb:.3g}/s"),
     ]
     print(f"high-speed car, {n} states, S1002/UIC60 + Polach, {jax.devices()[0].platform}, "
@@ -135,6 +162,11 @@ def main(argv=None):
     out = dict(n_states=n, rhs_us=t_rhs1 * 1e6, rhs_batch_us=t_rhsb / batch * 1e6, rhs_batch=batch,
                rhs_us_tabulated_patch=t_rhs1_tab * 1e6, rhs_batch_us_tabulated_patch=t_rhsb_tab / batch * 1e6,
                rhs_prepared_batch_us=t_rhsp / batch * 1e6, rhs_batch_again_us=t_rhsb2 / batch * 1e6,
+               rhs_us_fast=t_rhs1_fast * 1e6, rhs_batch_us_fast=t_rhsb_fast / batch * 1e6,
+               rhs_batch_us_fast_tabulated_patch=t_rhsb_fast_tab / batch * 1e6,
+               rhs_batch_us_exact_again=t_rhsb_again / batch * 1e6,
+               rhs_speedup_fast=t_rhsb_again / t_rhsb_fast, jacobians_per_s_fast=n_designs / t_jacb_fast,
+               jacobian_fast_vs_exact_max_rel_diff=jac_fast_rel,
                loadavg=os.getloadavg(),
                rhs_per_s_batch=batch / t_rhsb, jacobians_per_s=n_designs / t_jacb, jacobian_single_ms=t_jac1 * 1e3,
                fd_jacobians_per_s=n_designs / t_fdb, jacobian_speedup_vs_fd=t_fdb / t_jacb,

@@ -3,7 +3,10 @@
 Full high-speed car (config "full", 52 states), Polach creep, S1002/UIC60 table, German-low
 irregularities, 300 km/h.  Throughput = simulated seconds x designs per wall second (after
 compilation).  Baseline: scipy.integrate.solve_ivp (RK45, rtol 1e-6, atol 1e-8) on the same
-jitted rhs for one design.  Writes benchmarks/results/bench_simulate.json.
+jitted rhs for one design.  The same batches run again with ``kinematics="small_angle"``
+(``fixed_fast``, ``throughput_fast_batch256``/``1024``, their speed-up and the RMS difference
+of the first member's frame acceleration from the exact run; ``compile_seconds`` of the
+first batch for both).  Writes benchmarks/results/bench_simulate.json.
 ``--quick`` (under a minute on 2 cores, mostly compilation): one design (batch 1) against
 scipy, 0.1 s simulated, no population, adaptive or float32 rows (each population size is
 another ~25 s compilation); writes bench_simulate_quick.json.
@@ -45,9 +48,9 @@ OUTS = ("carbody_front_ay", "frame0_ay_axle0", "wheelset0_y")
 WHERE = lambda m: m.params.yaw_damper.damper.damping  # noqa: E731
 
 
-def _setup():
+def _setup(kinematics="exact"):
     p = high_speed_car()
-    model = jr.VehicleModel(p, default_contact(p), config="full")
+    model = jr.VehicleModel(p, default_contact(p), config="full", kinematics=kinematics)
     track = jr.track.straight(irregularity=jr.track.irregularity("german-low", 3000.0, seed=0))
     return model, track
 
@@ -113,6 +116,19 @@ def main():
         r = _batch(model, track, n, t_sim)
         res["fixed"].append(r)
         print(f"{'RK4 dt=2ms (default)':>22s} {n:6d} {r['wall_s']:9.2f} {r['throughput']:15.2f} {r['ok']:5d}", flush=True)
+    # the small-angle kinematics (kinematics="small_angle"), same track, batches and solver
+    fast, _ = _setup("small_angle")
+    res["fixed_fast"] = []
+    for n in batches:
+        r = _batch(fast, track, n, t_sim)
+        ref = next(q for q in res["fixed"] if q["batch"] == n)
+        a64, af = np.asarray(ref["frame_ay_member0"]), np.asarray(r["frame_ay_member0"])
+        r["rms_rel_diff_frame_ay_vs_exact"] = float(np.sqrt(np.mean((af - a64) ** 2) / np.mean(a64 ** 2)))
+        r["speedup_vs_exact"] = r["throughput"] / ref["throughput"]
+        res["fixed_fast"].append(r)
+        print(f"{'RK4 2ms small-angle':>22s} {n:6d} {r['wall_s']:9.2f} {r['throughput']:15.2f} {r['ok']:5d}"
+              f"  ({r['speedup_vs_exact']:.2f}x, frame ay rms diff {r['rms_rel_diff_frame_ay_vs_exact']:.1e})",
+              flush=True)
     for n in ad_batches:
         r = _batch(model, track, n, t_sim, solver="dopri5", rtol=1e-6, atol=1e-8)
         res["adaptive"].append(r)
@@ -142,6 +158,10 @@ def main():
     for n in (256, 1024):
         hit = [r for r in res["fixed"] if r["batch"] == n]
         res[f"throughput_batch{n}"] = hit[0]["throughput"] if hit else None
+        hit = [r for r in res["fixed_fast"] if r["batch"] == n]
+        res[f"throughput_fast_batch{n}"] = hit[0]["throughput"] if hit else None
+    res["compile_seconds"] = {"exact": res["fixed"][0]["first_call_s"] - res["fixed"][0]["wall_s"],
+                              "small_angle": res["fixed_fast"][0]["first_call_s"] - res["fixed_fast"][0]["wall_s"]}
     res["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     res["loadavg_end"] = os.getloadavg()
     if dev.platform == "gpu":
@@ -151,7 +171,7 @@ def main():
     print(f"ratio vs scipy per design (batch 1): {res['ratio_vs_scipy_per_design']:.2f}; best batch: "
           f"{res['ratio_vs_scipy_best_batch']:.2f}; peak RSS {res['peak_rss_MB']:.0f} MB")
     out = Path(__file__).parent / "results" / ("bench_simulate_quick.json" if a.quick else "bench_simulate.json")
-    for r in res["fixed"] + res["adaptive"] + res.get("float32", {}).get("fixed", []):
+    for r in res["fixed"] + res["fixed_fast"] + res["adaptive"] + res.get("float32", {}).get("fixed", []):
         r.pop("frame_ay_member0", None)
     out.write_text(json.dumps(res, indent=2))
     print(f"wrote {out}")

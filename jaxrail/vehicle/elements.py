@@ -10,6 +10,7 @@ balance of the model can be checked exactly.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike
 
 from jaxrail._smooth import softplus
@@ -31,6 +32,25 @@ def rotation_matrix(phi: ArrayLike, theta: ArrayLike, psi: ArrayLike) -> Array:
         jnp.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf]),
         jnp.stack([-st, ct * sf, ct * cf]),
     ])
+
+
+def rotation_hessian() -> np.ndarray:
+    """Second derivatives of `rotation_matrix` at zero angles, a NumPy constant (3, 3, 3, 3):
+    ``T[k, j, a, b] = d^2 R_kj / (d w_a d w_b)`` with w = (phi, theta, psi).
+
+    With R = Rz(psi) Ry(theta) Rx(phi) = exp(psi S_z) exp(theta S_y) exp(phi S_x) and the
+    generators S_a (R_a(w) = exp(w S_a)): d^2R/dw_a^2 = S_a^2 and, for a != b, the product of
+    the two generators in the order of the factors, S_max(a,b) S_min(a,b).  The small-angle
+    kinematics use it for the geometric stiffness of the preloads (docs/model.md §3a)."""
+    S = np.zeros((3, 3, 3))
+    S[0, 2, 1], S[0, 1, 2] = 1.0, -1.0          # S_x: rotation about x
+    S[1, 0, 2], S[1, 2, 0] = 1.0, -1.0          # S_y
+    S[2, 1, 0], S[2, 0, 1] = 1.0, -1.0          # S_z
+    T = np.zeros((3, 3, 3, 3))
+    for a in range(3):
+        for b in range(3):
+            T[:, :, a, b] = S[max(a, b)] @ S[min(a, b)]
+    return T
 
 
 def smooth_clip(x: ArrayLike, limit: ArrayLike, eps: ArrayLike) -> Array:

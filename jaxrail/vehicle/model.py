@@ -45,15 +45,16 @@ from jaxrail.contact.table import (INTERPOLATED_FIELDS, ContactPoint, ContactTab
                                    check_table_converged)
 from jaxrail.vehicle.elements import (bilinear_damper_force, bilinear_damper_velocity, dead_band,
                                       dead_band_potential, progressive_stop_force, progressive_stop_potential,
-                                      rotation_matrix)
+                                      rotation_hessian, rotation_matrix)
 from jaxrail.vehicle.inputs import RunInputs
 from jaxrail.vehicle.layout import StateLayout
 from jaxrail.vehicle.params import VehicleParams
 
-__all__ = ["VehicleModel", "WheelRailState", "CONFIGS", "NORMAL_CONTACTS"]
+__all__ = ["VehicleModel", "WheelRailState", "CONFIGS", "NORMAL_CONTACTS", "KINEMATICS"]
 
 CONFIGS = ("full", "lateral")
 NORMAL_CONTACTS = ("constraint", "elastic")
+KINEMATICS = ("exact", "small_angle")
 _BODY_DOFS = {"full": ("y", "z", "phi", "theta", "psi"), "lateral": ("y", "phi", "psi")}
 _POSE_INDEX = {"x": 0, "y": 1, "z": 2, "phi": 3, "theta": 4, "psi": 5}
 _KN = 1.0e3  # internal damper forces are states in kN
@@ -123,6 +124,14 @@ class VehicleModel(eqx.Module):
             the penetration, N = N0 (1 + dq/q0)^1.5 with the table patch's N0(y), q0(y), as
             DYTSI does, MODEL.md §4.2; needs a table with a `ContactPatch`).  docs/model.md
             lists where the two differ.
+        kinematics: ``"exact"`` (default: element deflections from exact rotation matrices,
+            forces mapped back with the transposed Jacobian of that map) or
+            ``"small_angle"`` (the deflections linear in the body poses, d = B P with the
+            constant connection Jacobian B at the nominal poses, plus the geometric
+            stiffness G of the static preloads as a constant matrix; `prepare` builds both
+            once).  The two have the same linearisation at the centred equilibrium on
+            straight track; docs/model.md ("Small-angle kinematics") states the terms the
+            second drops and measures the difference.
 
     Contact patch: when the table carries a `jaxrail.contact.ContactPatch` (e.g.
     `jaxrail.contact.load_rsgeo`), the semi-axes are the tabulated ones scaled by
@@ -145,11 +154,12 @@ class VehicleModel(eqx.Module):
     hertz_method: str = eqx.field(static=True, default="fast")
     spin_moment: bool = eqx.field(static=True, default=True)
     normal_contact: str = eqx.field(static=True, default="constraint")
+    kinematics: str = eqx.field(static=True, default="exact")
 
     def __init__(self, params: VehicleParams, contact: ContactTable | Sequence[ContactTable],
                  creep: CreepLaw | None = None, *, config: str = "full", speed_state: bool = False,
                  gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2,
-                 spin_moment: bool = True, normal_contact: str = "constraint"):
+                 spin_moment: bool = True, normal_contact: str = "constraint", kinematics: str = "exact"):
         if not isinstance(params, VehicleParams):
             raise TypeError(f"VehicleModel.params must be VehicleParams, got {type(params).__name__}")
         if config not in CONFIGS:
@@ -185,6 +195,9 @@ class VehicleModel(eqx.Module):
             raise ValueError("VehicleModel.normal_contact='elastic' needs a contact table with a tabulated patch "
                              "(N0, q0): use contact.load_rsgeo or contact.tabulate_patch")
         self.normal_contact = normal_contact
+        if kinematics not in KINEMATICS:
+            raise ValueError(f"VehicleModel.kinematics must be one of {KINEMATICS}, got {kinematics!r}")
+        self.kinematics = kinematics
         self.floor_height = jnp.asarray(floor_height, dtype=jnp.result_type(float))
 
     def validate(self) -> "VehicleModel":
@@ -510,8 +523,11 @@ class VehicleModel(eqx.Module):
         axle_loads = jax.vmap(lambda T: share(T, p.axle_positions, jnp.zeros((), xb.dtype)))(frame_total)
         return jnp.repeat(axle_loads.reshape(-1) / 2, 2), jnp.repeat(bogie_loads / 2, 2)
 
-    def _kinematics(self, P: Array, geo) -> dict[str, Array]:
-        """Deflections of all elements for body poses P (n_bodies, 6)."""
+    def _kinematics(self, P: Array, geo, yaw_ends: bool = False) -> dict[str, Array]:
+        """Deflections of all elements for body poses P (n_bodies, 6).
+
+        ``yaw_ends``: the yaw dampers' relative end displacements (2 nb, 3) ("yaw_rel") in place
+        of their elongations ("yaw"), for the small-angle matrices."""
         cg = geo["cg"]
         R = jax.vmap(rotation_matrix)(P[:, 3], P[:, 4], P[:, 5])          # (n_bodies, 3, 3)
         t = P[:, :3]
@@ -534,9 +550,106 @@ class VehicleModel(eqx.Module):
             fb = np.repeat(frames, 2)
             cb = np.full(2 * nb, nw + nb)
             vec = point(cb, pc) - point(fb, pf)
-            L0 = jnp.linalg.norm(pc - pf, axis=1)
-            out["yaw"] = jnp.linalg.norm(vec, axis=1) - L0
+            if yaw_ends:
+                out["yaw_rel"] = vec - (pc - pf)
+            else:
+                L0 = jnp.linalg.norm(pc - pf, axis=1)
+                out["yaw"] = jnp.linalg.norm(vec, axis=1) - L0
         return out
+
+    def _deflection_layout(self, yaw_ends: bool = False) -> tuple[tuple[str, tuple[int, ...]], ...]:
+        """Static names and shapes of the deflections `_kinematics` returns (the rows of the
+        small-angle connection Jacobian B; with ``yaw_ends`` the yaw dampers' relative end
+        displacements (2 nb, 3) in place of their elongations)."""
+        nw, nb = self.n_wheelsets, self.n_bogies
+        lay = [("prim", (2 * nw, 3)), ("sec", (2 * nb, 3)), ("lat", (nb,)), ("z_cg", (nw + nb + 1,)),
+               ("rel_yaw", (nb,)), ("rel_roll", (nb,))]
+        if self.params.yaw_damper is not None:
+            lay.append(("yaw_rel", (2 * nb, 3)) if yaw_ends else ("yaw", (2 * nb,)))
+        return tuple(lay)
+
+    def _pack(self, d: dict[str, Array], yaw_ends: bool = False) -> Array:
+        """Deflections (or element forces) as one vector in `_deflection_layout` order."""
+        return jnp.concatenate([jnp.reshape(d[k], (-1,)) for k, _ in self._deflection_layout(yaw_ends)])
+
+    def _unpack(self, v: Array, yaw_ends: bool = False) -> dict[str, Array]:
+        out, i = {}, 0
+        for k, shape in self._deflection_layout(yaw_ends):
+            n = int(np.prod(shape))
+            out[k] = jnp.reshape(v[i:i + n], shape)
+            i += n
+        return out
+
+    def _small_angle_matrices(self, geo) -> tuple[Array, Array]:
+        """Connection Jacobian B (n_rows, 6 n_bodies) and geometric stiffness
+        G = d^2 (f0 . d)/dP^2 (6 n_bodies, 6 n_bodies) of the exact kinematics at the nominal
+        poses P = 0, f0 the element forces at rest (the static preloads).
+
+        B's rows are the bushing deflections and, for the yaw dampers, the relative
+        displacement of their two ends (their elongation, a length, stays exact).  With these,
+        pose forces -(B^T f + G P) have the exact model's linearisation about P = 0
+        (docs/model.md, "Small-angle kinematics")."""
+        n_bodies = self.n_wheelsets + self.n_bogies + 1
+        dt = geo["cg"].dtype
+        P0 = jnp.zeros(6 * n_bodies, dt)
+        poses = lambda Pf: jnp.reshape(Pf, (n_bodies, 6))  # noqa: E731
+        B = jax.jacfwd(lambda Pf: self._pack(self._kinematics(poses(Pf), geo, yaw_ends=True), yaw_ends=True))(P0)
+        d0 = self._unpack(jnp.zeros(sum(int(np.prod(s)) for _, s in self._deflection_layout()), dt))
+        internal0 = jnp.zeros(self.n_yaw_dampers + self.n_lateral_maxwell, dt)
+        f0 = self._element_forces(d0, d0, internal0, geo)[0]
+        return B, self._preload_geometric_stiffness(f0, geo)
+
+    def _preload_geometric_stiffness(self, f0: dict[str, Array], geo) -> Array:
+        """G = d^2 (f0 . d)/dP^2 at P = 0 (6 n_bodies, 6 n_bodies), written out.
+
+        Only the bushings (primary, secondary, lateral) bend their deflection with the
+        rotations: for a point at arm r from the CG of body b, d^2 (R r)_k / dw_a dw_b =
+        sum_j r_j T[k, j, a, b] (`rotation_hessian`), and the element force f0 acts with + on
+        body A and - on body B; the other deflections (CG heights, relative roll and yaw) are
+        linear in P, and the yaw dampers are unloaded at rest (their length stays exact).
+        Equal to the autodiff Hessian to rounding (tests/test_small_angle.py)."""
+        nw, nb = self.n_wheelsets, self.n_bogies
+        n_bodies = nw + nb + 1
+        cg = geo["cg"]
+        T = jnp.asarray(rotation_hessian(), cg.dtype)
+        blocks = jnp.zeros((n_bodies, 3, 3), cg.dtype)
+        for group in ("prim", "sec", "lat"):
+            A, B, loc = geo["points"][group]
+            f = f0[group]
+            if f.ndim == 1:                       # the lateral element: a force along y
+                f = jnp.stack([jnp.zeros_like(f), f, jnp.zeros_like(f)], axis=1)
+            blocks = blocks.at[A].add(jnp.einsum("ek,ej,kjab->eab", f, loc - cg[A], T))
+            blocks = blocks.at[B].add(-jnp.einsum("ek,ej,kjab->eab", f, loc - cg[B], T))
+        G = jnp.zeros((n_bodies, 6, n_bodies, 6), cg.dtype)
+        body = np.arange(n_bodies)
+        G = G.at[body, 3:, body, 3:].set(blocks)
+        return jnp.reshape(G, (6 * n_bodies, 6 * n_bodies))
+
+    def _small_angle_deflections(self, P: Array, Pdot: Array, geo):
+        """Deflections and rates with the small-angle kinematics: ``(d, dd, yaw_unit)``.
+
+        d = B P and d_dot = B P_dot (one product); each yaw damper's elongation is the exact
+        length of its end-to-end vector (p_c - p_f) + B_yaw P, minus L0, with rate u . B_yaw P_dot
+        (u the unit vector, returned for the force map `_small_angle_pose_forces`)."""
+        v = geo["B"] @ jnp.stack([P.reshape(-1), Pdot.reshape(-1)], axis=1)
+        d, dd = self._unpack(v[:, 0], yaw_ends=True), self._unpack(v[:, 1], yaw_ends=True)
+        unit = None
+        if self.params.yaw_damper is not None:
+            pf, pc = geo["yaw_ends"]
+            vec = (pc - pf) + d.pop("yaw_rel")
+            length = jnp.linalg.norm(vec, axis=1)
+            unit = vec / length[:, None]
+            d["yaw"] = length - jnp.linalg.norm(pc - pf, axis=1)
+            dd["yaw"] = jnp.sum(unit * dd.pop("yaw_rel"), axis=1)
+        return d, dd, unit
+
+    def _small_angle_pose_forces(self, forces: dict[str, Array], P: Array, unit, geo) -> Array:
+        """B^T f + G P (n_bodies, 6): the element forces mapped to the poses (the yaw damper
+        forces along their unit vectors)."""
+        f = dict(forces)
+        if unit is not None:
+            f["yaw_rel"] = f.pop("yaw")[:, None] * unit
+        return jnp.reshape(geo["B"].T @ self._pack(f, yaw_ends=True) + geo["G"] @ P.reshape(-1), P.shape)
 
     def prepare(self) -> dict:
         """The parts of `rhs` that depend only on the parameters and tables, not on (t, x, args).
@@ -555,6 +668,8 @@ class VehicleModel(eqx.Module):
         geo["table_values"] = jnp.stack([getattr(tab, k) for k in INTERPOLATED_FIELDS], axis=-2)
         if tab.patch is not None:
             geo["patch_values"] = tab.patch.values()
+        if self.kinematics == "small_angle":
+            geo["B"], geo["G"] = self._small_angle_matrices(geo)
         return geo
 
     def _geometry(self):
@@ -762,9 +877,13 @@ class VehicleModel(eqx.Module):
         P, pose_jvp, aux = jax.linearize(lambda q_, tr_: self._poses_on(q_, tr_, geo), q, track, has_aux=True)
         no_track = jax.tree.map(jnp.zeros_like, track)
         Pdot = pose_jvp(qd, track_rate)
-        kin = lambda P_: self._kinematics(P_, geo)  # noqa: E731
-        d, kin_vjp = jax.vjp(kin, P)
-        dd = jax.jvp(kin, (P,), (Pdot,))[1]
+        small = self.kinematics == "small_angle"
+        if small:      # d = B P, d_dot = B P_dot; pose forces B^T f + G P below
+            d, dd, yaw_unit = self._small_angle_deflections(P, Pdot, geo)
+        else:
+            kin = lambda P_: self._kinematics(P_, geo)  # noqa: E731
+            d, kin_vjp = jax.vjp(kin, P)
+            dd = jax.jvp(kin, (P,), (Pdot,))[1]
         forces, internal_rate = self._element_forces(d, dd, internal, geo)
         # flange safety spring on the wheelset shift relative to the rails (pose-space y)
         cs = p.contact
@@ -772,7 +891,10 @@ class VehicleModel(eqx.Module):
         f_flange_sides = (cs.flange_stiffness * softplus(aux["y_rel"] - cs.flange_clearance, sm.clearance),
                           cs.flange_stiffness * softplus(-aux["y_rel"] - cs.flange_clearance, sm.clearance))
         f_flange = f_flange_sides[0] - f_flange_sides[1]      # = k_f dead_band(y_rel)
-        (W_el,) = kin_vjp(forces)
+        if small:
+            W_el = self._small_angle_pose_forces(forces, P, yaw_unit, geo)
+        else:
+            (W_el,) = kin_vjp(forces)
         W_nc = -W_el                                                  # non-contact pose forces
         W_nc = W_nc.at[:nw, 1].add(-f_flange)
         # curve pseudo-forces (centripetal, yaw rate change) in the moving frame
@@ -789,7 +911,13 @@ class VehicleModel(eqx.Module):
                                       geo)
         W = W_nc.at[:nw].add(wrench)
         # map pose-space forces to the coordinates (constraint included)
-        (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, no_track), q)(W)
+        if small:
+            # the transposed pose map written out: each coordinate moves its own pose entry,
+            # and a wheelset's y also its z and roll (the constraint slopes)
+            iy = self.layout.select(body_kind="wheelset", dof="y", kind="position")
+            Qgen = W[bi, pi].at[iy].add(W[:nw, 2] * slopes[:nw, 2] + W[:nw, 3] * slopes[:nw, 3])
+        else:
+            (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, no_track), q)(W)
         mass = inert[bi, pi]
         qdd = Qgen / mass
         rates = [qd, qdd, internal_rate]
@@ -892,7 +1020,11 @@ class VehicleModel(eqx.Module):
         s = jnp.zeros((), x.dtype)
         P, aux = self._poses(q, s, args, geo)
         P0, _ = self._poses(jnp.zeros_like(q), s, args, geo)
-        d = self._kinematics(P, geo)
+        if self.kinematics == "small_angle":
+            Pf = P.reshape(-1)
+            d = self._small_angle_deflections(P, jnp.zeros_like(P), geo)[0]
+        else:
+            d = self._kinematics(P, geo)
         sm = p.smoothing
         pr, se = p.primary, p.secondary
         fac = p.primary_factor.reshape(-1)
@@ -917,6 +1049,8 @@ class VehicleModel(eqx.Module):
         if se.lateral_damper_maxwell:
             F = internal[n_yd:n_yd + self.n_bogies] * _KN
             e += jnp.sum(p.lateral_damper_factor * 0.5 * F ** 2 / se.lateral_damper.series_stiffness)
+        if self.kinematics == "small_angle":
+            e += 0.5 * Pf @ (geo["G"] @ Pf)
         mass = geo["inertia"][bi, pi]
         e += 0.5 * jnp.sum(mass * qd ** 2)
         return e
