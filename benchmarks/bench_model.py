@@ -3,7 +3,8 @@
     python benchmarks/bench_model.py [--quick]
 
 Full high-speed car (``jaxrail.vehicles.high_speed_car()``, config "full", 52 states) on
-the S1002/UIC60 1:40 contact table with Polach creep, all in one process:
+the S1002/UIC60 1:40 contact table with Polach creep, all in one process; rows (a)-(c) with
+``kinematics="exact"``, (d) with the default small-angle kinematics:
 
 (a) ``rhs`` evaluations per second, batch 1 (jitted call) and batch 1024 (vmapped over
     states);
@@ -63,7 +64,7 @@ def main(argv=None):
 
     params = jr.vehicles.high_speed_car()
     table = jr.vehicles.default_contact(params)
-    model = jr.VehicleModel(params, table, jr.contact.Polach())
+    model = jr.VehicleModel(params, table, jr.contact.Polach(), kinematics="exact")
     n = model.n_states
     args = model.inputs(300 / 3.6)
     rng = np.random.default_rng(0)
@@ -85,7 +86,7 @@ def main(argv=None):
     # (contact.tabulate_patch): the rhs scales the tabulated semi-axes instead of computing them
     model_tab = jr.VehicleModel(params, jr.contact.tabulate_patch(table, young=params.contact.young,
                                                                  poisson=params.contact.poisson),
-                                jr.contact.Polach())
+                                jr.contact.Polach(), kinematics="exact")
     t_rhs1_tab = _time(rhs1, model_tab, x, min_time=min_time)
     t_rhsb_tab = _time(rhsb, model_tab, xs, min_time=min_time)
     # (d) the small-angle kinematics (VehicleModel(kinematics="small_angle")): constant

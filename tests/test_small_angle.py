@@ -1,5 +1,5 @@
-"""Small-angle kinematics (``VehicleModel(kinematics="small_angle")``, issue 22 item 3)
-against the exact kinematics of the same vehicle.
+"""Small-angle kinematics (``VehicleModel(kinematics="small_angle")``, the default; issue 22
+item 3) against the exact kinematics of the same vehicle.
 
 References: the exact model's Jacobian at the centred equilibrium (the two must share
 their linearisation, docs/model.md §3a), its critical speed, a 20 s run of the full car on
@@ -29,7 +29,8 @@ LIN = eqx.filter_jit(lambda m, v: st.linearize(m, v))
 
 
 def _pair(params, table, **kw):
-    return (jr.VehicleModel(params, table, **kw), jr.VehicleModel(params, table, kinematics="small_angle", **kw))
+    return (jr.VehicleModel(params, table, kinematics="exact", **kw),
+            jr.VehicleModel(params, table, kinematics="small_angle", **kw))
 
 
 @pytest.mark.parametrize("preset, config", [(jr.vehicles.high_speed_car, "full"),

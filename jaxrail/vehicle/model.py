@@ -12,7 +12,8 @@ The model (docs/model.md writes every equation):
   y_rel = y - alignment(s).  Because the constraint is part of the pose map, the
   lateral components of the normal contact forces (gravitational stiffness, flange
   force) follow exactly by virtual work: Q_y = F_y + F_z dz/dy + M_x dphi/dy.
-* Force elements: 3-D bushings at points in space (exact rotation matrices), with
+* Force elements: 3-D bushings at points in space (small-angle kinematics by default, the
+  exact rotation matrices with ``kinematics="exact"``), with
   vertical static preloads balancing gravity; bilinear (unloading) dampers; Maxwell yaw
   and lateral dampers (force as an internal state in kN); smoothed axlebox clearance,
   progressive bump stops; anti-roll bar and secondary bending stiffness.  Generalised
@@ -124,14 +125,15 @@ class VehicleModel(eqx.Module):
             the penetration, N = N0 (1 + dq/q0)^1.5 with the table patch's N0(y), q0(y), as
             DYTSI does, MODEL.md §4.2; needs a table with a `ContactPatch`).  docs/model.md
             lists where the two differ.
-        kinematics: ``"exact"`` (default: element deflections from exact rotation matrices,
-            forces mapped back with the transposed Jacobian of that map) or
-            ``"small_angle"`` (the deflections linear in the body poses, d = B P with the
-            constant connection Jacobian B at the nominal poses, plus the geometric
-            stiffness G of the static preloads as a constant matrix; `prepare` builds both
-            once).  The two have the same linearisation at the centred equilibrium on
-            straight track; docs/model.md ("Small-angle kinematics") states the terms the
-            second drops and measures the difference.
+        kinematics: ``"small_angle"`` (default: the bushing deflections linear in the body
+            poses, d = B P with the constant connection Jacobian B at the nominal poses, the
+            geometric stiffness G of the static preloads as a constant matrix, the yaw
+            dampers' lengths exact; `prepare` builds B and G once) or ``"exact"`` (exact
+            rotation matrices, forces mapped back with the transposed Jacobian of that map;
+            about twice the cost of an rhs evaluation).  The two have the same linearisation
+            at the centred equilibrium (measured 1e-17 relative); on German-low track at
+            300 km/h the accelerations' RMS agree to 3e-5.  docs/model.md §3a states the
+            terms the small-angle form drops and the measurements behind the default.
 
     Contact patch: when the table carries a `jaxrail.contact.ContactPatch` (e.g.
     `jaxrail.contact.load_rsgeo`), the semi-axes are the tabulated ones scaled by
@@ -154,12 +156,12 @@ class VehicleModel(eqx.Module):
     hertz_method: str = eqx.field(static=True, default="fast")
     spin_moment: bool = eqx.field(static=True, default=True)
     normal_contact: str = eqx.field(static=True, default="constraint")
-    kinematics: str = eqx.field(static=True, default="exact")
+    kinematics: str = eqx.field(static=True, default="small_angle")
 
     def __init__(self, params: VehicleParams, contact: ContactTable | Sequence[ContactTable],
                  creep: CreepLaw | None = None, *, config: str = "full", speed_state: bool = False,
                  gauge_irregularity: bool = False, hertz_method: str = "fast", floor_height: ArrayLike = 1.2,
-                 spin_moment: bool = True, normal_contact: str = "constraint", kinematics: str = "exact"):
+                 spin_moment: bool = True, normal_contact: str = "constraint", kinematics: str = "small_angle"):
         if not isinstance(params, VehicleParams):
             raise TypeError(f"VehicleModel.params must be VehicleParams, got {type(params).__name__}")
         if config not in CONFIGS:
