@@ -26,6 +26,9 @@ jaxpr; for the two Python-driven entries it is the first call's wall time minus 
 processes sharing one new cache folder (the library's default cache, moved there with
 ``JAXRAIL_CACHE_DIR``); on by default, off with --quick unless --demo is given.
 
+The vehicle entries use the default small-angle kinematics; ``--exact-too`` runs them again
+with ``kinematics="exact"`` (keys ``compile_seconds_exact.<entry>``).
+
 Prints a table and writes benchmarks/results/bench_compile.json (bench_compile_quick.json with
 --quick), with the load average before and after each entry (the machine may be shared).
 """
@@ -63,19 +66,27 @@ def count_eqns(jaxpr) -> int:
     return n
 
 
+VEHICLE_ENTRIES = ("VehicleModel.rhs", "simulate", "stability.critical_speed", "stability.modes", "design.nsga2")
+
+
+def _kinematics() -> str:
+    """The `VehicleModel` kinematics of this child process (--exact-too runs the exact one)."""
+    return os.environ.get("BENCH_COMPILE_KINEMATICS", "small_angle")
+
+
 def _lateral_car(lam: float = 0.18):
     import jaxrail as jr
 
     p = jr.vehicles.high_speed_car()
     table = jr.contact.ContactTable.from_conicity(lam, r0=float(p.wheelset.radius), name="linear conicity")
-    return jr.VehicleModel(p, table, config="lateral")
+    return jr.VehicleModel(p, table, config="lateral", kinematics=_kinematics())
 
 
 def _full_car():
     import jaxrail as jr
 
     p = jr.vehicles.high_speed_car()
-    return jr.VehicleModel(p, jr.vehicles.default_contact(p), creep=jr.contact.Polach())
+    return jr.VehicleModel(p, jr.vehicles.default_contact(p), creep=jr.contact.Polach(), kinematics=_kinematics())
 
 
 def _jittable(entry: str, quick: bool):
@@ -185,8 +196,9 @@ def run_entry(entry: str, quick: bool) -> dict:
             "compile_s": t3 - t1, "run_s": run, "eqns": eqns}
 
 
-def _env(cache: str | None) -> dict:
+def _env(cache: str | None, kinematics: str = "small_angle") -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "JAXRAIL_CACHE_DIR")}
+    env["BENCH_COMPILE_KINEMATICS"] = kinematics
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     if cache is None:
         env["JAXRAIL_CACHE"] = "0"
@@ -195,10 +207,10 @@ def _env(cache: str | None) -> dict:
     return env
 
 
-def _fresh(entry: str, quick: bool, cache: str | None = None) -> dict:
+def _fresh(entry: str, quick: bool, cache: str | None = None, kinematics: str = "small_angle") -> dict:
     cmd = [sys.executable, __file__, "--child", entry] + (["--quick"] if quick else [])
     load0 = os.getloadavg()[0]
-    res = subprocess.run(cmd, env=_env(cache), capture_output=True, text=True)
+    res = subprocess.run(cmd, env=_env(cache, kinematics), capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"{entry} failed:\n{res.stderr[-3000:]}")
     out = json.loads(res.stdout.strip().splitlines()[-1])
@@ -233,6 +245,9 @@ def main(argv=None):
                          "second one's compile is what a user's later runs pay (key compile_cached_seconds.<entry>)")
     ap.add_argument("--output", default=None, help="JSON file name under benchmarks/results/ "
                     "(default bench_compile[_quick].json)")
+    ap.add_argument("--exact-too", action="store_true",
+                    help="also the vehicle entries with kinematics='exact' beside the small-angle default "
+                         "(keys compile_seconds_exact.<entry>, jaxpr_eqns_exact.<entry>)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
@@ -257,6 +272,15 @@ def main(argv=None):
         cs = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
         print(f"{e:26s} {cs:>11s} {eq:>10s} {r['method']:>26s} "
               f"{r['load_before']:4.1f}/{r['load_after']:<4.1f} {r.get('note', '')}", flush=True)
+        if a.exact_too and e in VEHICLE_ENTRIES:
+            rx = _fresh(e, a.quick, kinematics="exact")
+            result["entries"][e]["exact"] = rx
+            result[f"compile_seconds_exact.{e}"] = rx["compile_s"]
+            result[f"jaxpr_eqns_exact.{e}"] = rx["eqns"]
+            eq = "-" if rx["eqns"] is None else str(rx["eqns"])
+            cs = "-" if rx["compile_s"] is None else f"{rx['compile_s']:.1f}"
+            print(f"{'  ' + e + ' (exact)':26s} {cs:>11s} {eq:>10s} {rx['method']:>26s} "
+                  f"{rx['load_before']:4.1f}/{rx['load_after']:<4.1f}", flush=True)
         if a.cached and r["compile_s"] is not None:
             with tempfile.TemporaryDirectory(prefix="bench-compile-cache-") as tmp:
                 _fresh(e, a.quick, tmp)                      # writes the cache
