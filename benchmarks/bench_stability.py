@@ -10,6 +10,9 @@ baseline and jaxrail run on the same devices; the critical speed is also timed o
 device for the scaling.
 
 Model: ``VehicleModel(high_speed_car(), ContactTable.from_conicity(λ), config="lateral")``
+(the default small-angle kinematics; the critical speeds are timed again beside
+``kinematics="exact"``, keys ``critical_speeds_per_s_again`` and
+``critical_speeds_per_s_exact_kinematics``)
 (40 states: 17 coordinates, their rates, 4 yaw-damper and 2 lateral-damper Maxwell force
 states).  Designs vary the conicity λ ∈ [0.05, 0.45], the primary longitudinal stiffness
 kx ∈ [7, 22] MN/m (the primary yaw stiffness, kx·b²) and the yaw-damper damping
@@ -94,12 +97,12 @@ def loadavg():
         return float("nan")
 
 
-def high_speed_car_designs(n, seed=0):
+def high_speed_car_designs(n, seed=0, kinematics="small_angle"):
     """Base model and a batch-builder ``build(lam, kx, c)`` (vmap-safe), with n random designs."""
     params = jr.vehicles.high_speed_car()
     r0 = float(params.wheelset.radius)
     base = jr.VehicleModel(params, ContactTable.from_conicity(0.18, r0=r0, name="linear conicity"),
-                           config="lateral")
+                           config="lateral", kinematics=kinematics)
 
     def build(lam, kx, c):
         tab = ContactTable.from_conicity(lam, r0=r0, name="linear conicity")
@@ -211,6 +214,19 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
     r = cs(*x)
     status = np.asarray(r.status)
     out["critical_speeds_per_s"] = n_designs / t_cs
+    if which == "high_speed_car":
+        # the same designs with kinematics="exact" (the default is the small-angle form)
+        _, build_x, _ = high_speed_car_designs(n_designs, kinematics="exact")
+        cs_x = chunked(lambda *d: st.critical_speed(build_x(*d), bracket=BRACKET, n_sweep=N_SWEEP, states=idx,
+                                                    sparsity=sp))
+        t_cs_again, t_csx = measure_together(("critical_speed_again", cs, x),
+                                             ("critical_speed_exact_kinematics", cs_x, x))
+        out["critical_speeds_per_s_again"] = n_designs / t_cs_again
+        out["critical_speeds_per_s_exact_kinematics"] = n_designs / t_csx
+        rx = cs_x(*x)
+        ok = np.isin(np.asarray(rx.status), [0, 1]) & np.isin(np.asarray(cs(*x).status), [0, 1])
+        out["max_rel_diff_small_angle_vs_exact_kinematics"] = float(np.max(np.where(
+            ok, np.abs(np.asarray(cs(*x).speed) - np.asarray(rx.speed)) / np.asarray(rx.speed), 0.0)))
     out["n_devices"] = len(jax.devices())
     if len(jax.devices()) > 1:
         cs1 = chunked(cs_one, devices=jax.devices()[:1])
@@ -293,6 +309,9 @@ def table(c):
             ("  the same with an exact Jacobian per point", c["rootlocus_exact_jacobian_ratio_vs_eigvals"]),
             (f"critical speeds/s on {c['n_devices']} device(s) (target >= 1000)", c["critical_speeds_per_s"]),
             ("  the same on 1 device", c.get("critical_speeds_per_s_1_device", c["critical_speeds_per_s"])),
+            ("  again, beside the exact kinematics", c.get("critical_speeds_per_s_again", np.nan)),
+            ("  kinematics='exact'", c.get("critical_speeds_per_s_exact_kinematics", np.nan)),
+            ("  max rel. diff small-angle vs exact", c.get("max_rel_diff_small_angle_vs_exact_kinematics", np.nan)),
             ("  same algorithm, exact Jacobian per step", c["critical_speeds_exact_linearization_per_s"]),
             ("bisection (40 x exact Jacobian + eigvals)/s", c["bisection_per_s"]),
             ("speed-up vs bisection", c["bisection_ratio"]),
