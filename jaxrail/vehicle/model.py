@@ -864,7 +864,11 @@ class VehicleModel(eqx.Module):
         return args.speed_at(t), args.distance_at(t)
 
     def _evaluate(self, t, x, args, prepared=None):
-        """Everything at (t, x): accelerations, internal rates, wheel/rail state, poses."""
+        """Everything at (t, x): accelerations, internal rates, wheel/rail state, poses.
+
+        The stages run under `jax.named_scope` (track, poses, deflections, element_forces,
+        pose_forces, wheel_rail, generalised_forces), so a profile (``jax.profiler``, or the
+        op names of the compiled HLO) names the stage an operation belongs to."""
         p = self.params
         q, qd, internal = self._split(x)
         V, s = self._speed_distance(t, x, args)
@@ -875,28 +879,33 @@ class VehicleModel(eqx.Module):
         # the track under the vehicle and its rate (moving at ds/dt = V), traced once; then one
         # linearisation of the pose map in (q, track) gives the poses, their rates and,
         # transposed, the map of forces to q (the track's own derivative is not replayed)
-        track, track_rate = jax.jvp(lambda s_: self._track_inputs(args, s_), (s,), (V,))
-        P, pose_jvp, aux = jax.linearize(lambda q_, tr_: self._poses_on(q_, tr_, geo), q, track, has_aux=True)
-        no_track = jax.tree.map(jnp.zeros_like, track)
-        Pdot = pose_jvp(qd, track_rate)
+        with jax.named_scope("track"):
+            track, track_rate = jax.jvp(lambda s_: self._track_inputs(args, s_), (s,), (V,))
+        with jax.named_scope("poses"):
+            P, pose_jvp, aux = jax.linearize(lambda q_, tr_: self._poses_on(q_, tr_, geo), q, track, has_aux=True)
+            no_track = jax.tree.map(jnp.zeros_like, track)
+            Pdot = pose_jvp(qd, track_rate)
         small = self.kinematics == "small_angle"
-        if small:      # d = B P, d_dot = B P_dot; pose forces B^T f + G P below
-            d, dd, yaw_unit = self._small_angle_deflections(P, Pdot, geo)
-        else:
-            kin = lambda P_: self._kinematics(P_, geo)  # noqa: E731
-            d, kin_vjp = jax.vjp(kin, P)
-            dd = jax.jvp(kin, (P,), (Pdot,))[1]
-        forces, internal_rate = self._element_forces(d, dd, internal, geo)
+        with jax.named_scope("deflections"):
+            if small:      # d = B P, d_dot = B P_dot; pose forces B^T f + G P below
+                d, dd, yaw_unit = self._small_angle_deflections(P, Pdot, geo)
+            else:
+                kin = lambda P_: self._kinematics(P_, geo)  # noqa: E731
+                d, kin_vjp = jax.vjp(kin, P)
+                dd = jax.jvp(kin, (P,), (Pdot,))[1]
+        with jax.named_scope("element_forces"):
+            forces, internal_rate = self._element_forces(d, dd, internal, geo)
         # flange safety spring on the wheelset shift relative to the rails (pose-space y)
         cs = p.contact
         sm = p.smoothing
         f_flange_sides = (cs.flange_stiffness * softplus(aux["y_rel"] - cs.flange_clearance, sm.clearance),
                           cs.flange_stiffness * softplus(-aux["y_rel"] - cs.flange_clearance, sm.clearance))
         f_flange = f_flange_sides[0] - f_flange_sides[1]      # = k_f dead_band(y_rel)
-        if small:
-            W_el = self._small_angle_pose_forces(forces, P, yaw_unit, geo)
-        else:
-            (W_el,) = kin_vjp(forces)
+        with jax.named_scope("pose_forces"):
+            if small:
+                W_el = self._small_angle_pose_forces(forces, P, yaw_unit, geo)
+            else:
+                (W_el,) = kin_vjp(forces)
         W_nc = -W_el                                                  # non-contact pose forces
         W_nc = W_nc.at[:nw, 1].add(-f_flange)
         # curve pseudo-forces (centripetal, yaw rate change) in the moving frame
@@ -909,17 +918,19 @@ class VehicleModel(eqx.Module):
         # constraint slopes dz/dy, dphi/dy of every wheelset (each pose depends on its own y)
         e_y = jnp.zeros_like(q).at[self.layout.select(body_kind="wheelset", dof="y", kind="position")].set(1.0)
         slopes = pose_jvp(e_y, no_track)
-        wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3], f_flange_sides,
-                                      geo)
+        with jax.named_scope("wheel_rail"):
+            wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3],
+                                          f_flange_sides, geo)
         W = W_nc.at[:nw].add(wrench)
         # map pose-space forces to the coordinates (constraint included)
-        if small:
-            # the transposed pose map written out: each coordinate moves its own pose entry,
-            # and a wheelset's y also its z and roll (the constraint slopes)
-            iy = self.layout.select(body_kind="wheelset", dof="y", kind="position")
-            Qgen = W[bi, pi].at[iy].add(W[:nw, 2] * slopes[:nw, 2] + W[:nw, 3] * slopes[:nw, 3])
-        else:
-            (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, no_track), q)(W)
+        with jax.named_scope("generalised_forces"):
+            if small:
+                # the transposed pose map written out: each coordinate moves its own pose entry,
+                # and a wheelset's y also its z and roll (the constraint slopes)
+                iy = self.layout.select(body_kind="wheelset", dof="y", kind="position")
+                Qgen = W[bi, pi].at[iy].add(W[:nw, 2] * slopes[:nw, 2] + W[:nw, 3] * slopes[:nw, 3])
+            else:
+                (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, no_track), q)(W)
         mass = inert[bi, pi]
         qdd = Qgen / mass
         rates = [qd, qdd, internal_rate]
