@@ -234,6 +234,16 @@ def _demo_twice() -> dict:
     return {"demo_first_s": times[0], "demo_second_s": times[1], "demo_summary_identical": same}
 
 
+def _record(result: dict, entry: str, r: dict, suffix: str, label: str) -> None:
+    """Store ``compile_seconds{suffix}.<entry>`` and ``jaxpr_eqns{suffix}.<entry>``; print the row."""
+    result[f"compile_seconds{suffix}.{entry}"] = r["compile_s"]
+    result[f"jaxpr_eqns{suffix}.{entry}"] = r["eqns"]
+    eq = "-" if r["eqns"] is None else str(r["eqns"])
+    cs = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
+    print(f"{label:26s} {cs:>11s} {eq:>10s} {r['method']:>26s} "
+          f"{r['load_before']:4.1f}/{r['load_after']:<4.1f} {r.get('note', '')}", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes (lateral car for simulate), no demo")
@@ -266,21 +276,11 @@ def main(argv=None):
     for e in entries:
         r = _fresh(e, a.quick)
         result["entries"][e] = r
-        result[f"compile_seconds.{e}"] = r["compile_s"]
-        result[f"jaxpr_eqns.{e}"] = r["eqns"]
-        eq = "-" if r["eqns"] is None else str(r["eqns"])
-        cs = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
-        print(f"{e:26s} {cs:>11s} {eq:>10s} {r['method']:>26s} "
-              f"{r['load_before']:4.1f}/{r['load_after']:<4.1f} {r.get('note', '')}", flush=True)
+        _record(result, e, r, "", e)
         if a.exact_too and e in VEHICLE_ENTRIES:
             rx = _fresh(e, a.quick, kinematics="exact")
             result["entries"][e]["exact"] = rx
-            result[f"compile_seconds_exact.{e}"] = rx["compile_s"]
-            result[f"jaxpr_eqns_exact.{e}"] = rx["eqns"]
-            eq = "-" if rx["eqns"] is None else str(rx["eqns"])
-            cs = "-" if rx["compile_s"] is None else f"{rx['compile_s']:.1f}"
-            print(f"{'  ' + e + ' (exact)':26s} {cs:>11s} {eq:>10s} {rx['method']:>26s} "
-                  f"{rx['load_before']:4.1f}/{rx['load_after']:<4.1f}", flush=True)
+            _record(result, e, rx, "_exact", f"  {e} (exact)")
         if a.cached and r["compile_s"] is not None:
             with tempfile.TemporaryDirectory(prefix="bench-compile-cache-") as tmp:
                 _fresh(e, a.quick, tmp)                      # writes the cache

@@ -224,9 +224,9 @@ def run(which, n_designs, n_speeds, repeats, n_bisect, n_grad):
         out["critical_speeds_per_s_again"] = n_designs / t_cs_again
         out["critical_speeds_per_s_exact_kinematics"] = n_designs / t_csx
         rx = cs_x(*x)
-        ok = np.isin(np.asarray(rx.status), [0, 1]) & np.isin(np.asarray(cs(*x).status), [0, 1])
+        ok = np.isin(np.asarray(rx.status), [0, 1]) & np.isin(status, [0, 1])
         out["max_rel_diff_small_angle_vs_exact_kinematics"] = float(np.max(np.where(
-            ok, np.abs(np.asarray(cs(*x).speed) - np.asarray(rx.speed)) / np.asarray(rx.speed), 0.0)))
+            ok, np.abs(np.asarray(r.speed) - np.asarray(rx.speed)) / np.asarray(rx.speed), 0.0)))
     out["n_devices"] = len(jax.devices())
     if len(jax.devices()) > 1:
         cs1 = chunked(cs_one, devices=jax.devices()[:1])

@@ -916,7 +916,8 @@ class VehicleModel(eqx.Module):
         W_nc = W_nc.at[:, 1].add(-inert[:, 1] * V ** 2 * kap_b)
         W_nc = W_nc.at[:, 5].add(-inert[:, 5] * V ** 2 * tr0["curvature_ds"])
         # constraint slopes dz/dy, dphi/dy of every wheelset (each pose depends on its own y)
-        e_y = jnp.zeros_like(q).at[self.layout.select(body_kind="wheelset", dof="y", kind="position")].set(1.0)
+        iy = self.layout.select(body_kind="wheelset", dof="y", kind="position")
+        e_y = jnp.zeros_like(q).at[iy].set(1.0)
         slopes = pose_jvp(e_y, no_track)
         with jax.named_scope("wheel_rail"):
             wrench, wr = self._wheel_rail(P, Pdot, W_nc[:nw], aux, V, slopes[:nw, 2], slopes[:nw, 3],
@@ -927,7 +928,6 @@ class VehicleModel(eqx.Module):
             if small:
                 # the transposed pose map written out: each coordinate moves its own pose entry,
                 # and a wheelset's y also its z and roll (the constraint slopes)
-                iy = self.layout.select(body_kind="wheelset", dof="y", kind="position")
                 Qgen = W[bi, pi].at[iy].add(W[:nw, 2] * slopes[:nw, 2] + W[:nw, 3] * slopes[:nw, 3])
             else:
                 (Qgen,) = jax.linear_transpose(lambda dq: pose_jvp(dq, no_track), q)(W)
