@@ -22,7 +22,7 @@ import pytest
 import jaxrail as jr
 from jaxrail.contact import ContactTable
 from jaxrail.simulate import (CONTACT_LOST, NONFINITE, SUCCESS, Solution, constant_speed_method, simulate,
-                              simulate_batch, stack)
+                              simulate_batch, speed_sweep, stack)
 from jaxrail.vehicle.presets import high_speed_car
 
 T_A = 6.0            # the shared lateral program: 6 s, save every 10 ms
@@ -121,6 +121,32 @@ def test_curving_quasi_static_balance(hunting_model):
         for name in ("wheelset0_y", "wheelset3_y"):
             y = np.asarray(sol.signal(name))[win]
             assert y.mean() < -1e-3 and np.ptp(y) < 0.1 * abs(y.mean())   # settling: measured 3 %
+
+
+def test_speed_sweep_hysteresis_and_a_python_loop(hunting_model):
+    """Stepped sweep 50 -> 80 -> 90 -> 100 -> 70 -> 60 m/s, 6 s per speed, each run from the
+    previous end (`speed_sweep`).  This model's hunting is subcritical (the flange-bounded
+    cycle outlives the linear instability, 60-80 m/s): going up, the centred state holds
+    until 90 m/s (at 80 m/s the growth from the decayed 3 mm start needs more than 6 s:
+    measured < 1 um); going down, the cycle holds at 70 m/s and is lost at 60 m/s.
+    Measured: 0, 0, 12.28, 12.95, 10.64, 0 mm.  (Straight from 50 to 90 m/s, the 90 m/s
+    run ends at 0.8 mm, still growing: a sweep's "lost" is read late by the growth time.)"""
+    m = hunting_model
+    sw = speed_sweep(m, [50.0, 80.0, 90.0, 100.0, 70.0, 60.0], 6.0, x0=_x0(m), tail=1.0)
+    assert np.all(np.asarray(sw.status) == SUCCESS)
+    amp = np.asarray(sw.max_amplitude)
+    assert amp[0] < 1e-6 and amp[1] < 5e-4 and amp[5] < 1e-4    # the centred state (3 mm decayed)
+    assert np.all((9e-3 < amp[2:5]) & (amp[2:5] < 14e-3))       # the flange-bounded cycle
+    assert amp[3] > amp[2] > amp[4]                             # growing with speed
+    assert sw.changes(5e-4) == [("lost", 90.0), ("regained", 60.0)]
+    # the sweep is a loop of runs: the 70 m/s run again from the 100 m/s end state, bit for bit
+    one = simulate(m, jr.track.straight(), 70.0, 6.0, x0=sw.final_state[3], saveat=0.01,
+                   outputs=tuple(f"wheelset{i}_y" for i in range(4)))
+    np.testing.assert_array_equal(np.asarray(one.ys[-1]), np.asarray(sw.final_state[4]))
+    with pytest.raises(ValueError, match="speeds"):
+        speed_sweep(m, [50.0, -1.0], 1.0)
+    with pytest.raises(ValueError, match="tail"):
+        speed_sweep(m, [50.0], 1.0, tail=2.0)
 
 
 def test_vmap_64_equals_loop_and_blow_up_is_flagged(hunting_model):

@@ -18,9 +18,11 @@ from jaxrail.simulate.batch import population_size, simulate_batch, stack
 from jaxrail.simulate.constant_speed import ConstantSpeedResult, constant_speed_method, lateral_amplitudes
 from jaxrail.simulate.decreasing_speed import (DecreasingSpeedResult, ISEMResult, amplitude_crossing,
                                                decreasing_speed_method, isem, window_amplitude)
+from jaxrail.simulate.speed_sweep import SpeedSweep, speed_sweep
 
 __all__ = ["simulate", "simulate_batch", "stack", "population_size", "constant_speed_method",
            "ConstantSpeedResult", "lateral_amplitudes",
-           "decreasing_speed_method", "DecreasingSpeedResult", "isem", "ISEMResult", "window_amplitude", "amplitude_crossing", "Solution",
+           "decreasing_speed_method", "DecreasingSpeedResult", "isem", "ISEMResult", "window_amplitude", "amplitude_crossing",
+           "speed_sweep", "SpeedSweep", "Solution",
            "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
            "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "INVALID_INPUT", "status_message"]

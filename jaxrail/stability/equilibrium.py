@@ -80,8 +80,11 @@ def equilibrium(model, speed=None, *, args=None, x0=None, rtol: float = 1e-10, a
 
     sol = optx.root_find(fn, optx.Newton(rtol=rtol, atol=atol), x0, args, max_steps=max_steps, throw=False)
     x = sol.value
-    res = jnp.max(jnp.abs(fn(x, args)))
-    finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(res)
+    # a diverged Newton iterate is never evaluated (eagerly, the model's input checks would
+    # raise on it): the residual is taken at the starting guess and the status says why
+    finite_x = jnp.all(jnp.isfinite(x))
+    res = jnp.max(jnp.abs(fn(jnp.where(finite_x, x, x0), args)))
+    finite = finite_x & jnp.isfinite(res)
     ok = sol.result == optx.RESULTS.successful
     status = jnp.where(~finite, EQ_NONFINITE, jnp.where(ok, EQ_CONVERGED, EQ_MAX_STEPS)).astype(jnp.int32)
     x = jnp.where(finite, x, x0)
