@@ -14,6 +14,16 @@ from jaxrail._validate import concrete
 __all__ = ["RunInputs"]
 
 
+def _as_array(v):
+    """A plain number (Python or NumPy) becomes a float array: a pytree leaf that jit traces.
+    Left as a Python float it would be static, and every new speed would compile every
+    jitted program again (e.g. one `simulate` per speed of a sweep).  Speed profiles and
+    arrays (traced ones included) are kept as they are."""
+    if isinstance(v, (int, float, np.number)) or (isinstance(v, np.ndarray) and v.dtype != object):
+        return jnp.asarray(v, dtype=jnp.result_type(float))
+    return v
+
+
 class RunInputs(eqx.Module):
     """The ``args`` of every model's ``rhs(t, x, args)``.
 
@@ -27,7 +37,7 @@ class RunInputs(eqx.Module):
         s0: distance [m] of the carbody centre along the track at t = 0.
     """
 
-    speed: Any
+    speed: Any = eqx.field(converter=_as_array)
     track: Any = None
     s0: Array = eqx.field(default_factory=lambda: jnp.zeros(()))
 
