@@ -14,7 +14,8 @@ from jaxrail import track, vehicle, vehicles  # noqa: E402
 from jaxrail.vehicle.model import VehicleModel  # noqa: E402
 from jaxrail import metrics, stability  # noqa: E402
 from jaxrail import design  # noqa: E402
-from jaxrail.simulate import Solution, simulate, simulate_batch, stack  # noqa: E402  (jaxrail.simulate is the function)
+from jaxrail import simulate  # noqa: E402  (the subpackage; calling it runs `jaxrail.simulate.simulate`)
+from jaxrail.simulate import Solution, simulate_batch, stack  # noqa: E402
 
 __all__ = ["contact", "track", "vehicle", "vehicles", "VehicleModel", "stability", "metrics", "design", "simulate",
            "simulate_batch", "stack", "Solution"]

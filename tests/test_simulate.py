@@ -323,7 +323,7 @@ def test_simulate_batch_default_chunks_on_cpu(monkeypatch, hunting_model):
     # explicit chunk_size wins, and other platforms keep the whole population in one chunk
     import importlib
 
-    batch = importlib.import_module("jaxrail.simulate.batch")  # jaxrail.simulate is also the function
+    batch = importlib.import_module("jaxrail.simulate.batch")
 
     seen = {}
     monkeypatch.setattr(batch, "population_map", lambda fn, shared, bat, **kw: seen.update(kw))
@@ -334,3 +334,16 @@ def test_simulate_batch_default_chunks_on_cpu(monkeypatch, hunting_model):
     assert seen["chunk_size"] == expect
     batch.simulate_batch(model, None, 50.0, 0.1, chunk_size=7, **args)
     assert seen["chunk_size"] == 7
+
+
+def test_jr_simulate_is_the_subpackage_and_calls_simulate(hunting_model):
+    """`jr.simulate` is the subpackage, callable as the function: ``jr.simulate.stack`` and
+    ``jr.simulate.speed_sweep`` resolve, and a call is `simulate`'s (same checks, same signature)."""
+    import inspect
+    import types
+
+    assert isinstance(jr.simulate, types.ModuleType) and callable(jr.simulate)
+    assert jr.simulate.stack is stack and jr.simulate.speed_sweep is speed_sweep and jr.simulate.simulate is simulate
+    assert inspect.signature(jr.simulate) == inspect.signature(simulate)
+    with pytest.raises(ValueError, match="speed must be a finite scalar > 0"):
+        jr.simulate(hunting_model, None, -1.0, 1.0)

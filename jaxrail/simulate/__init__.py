@@ -26,3 +26,21 @@ __all__ = ["simulate", "simulate_batch", "stack", "population_size", "constant_s
            "speed_sweep", "SpeedSweep", "Solution",
            "RK4", "SOLVERS", "WHEEL_RAIL_FIELDS", "STATUS", "SUCCESS", "MAX_STEPS",
            "STEP_SIZE_COLLAPSE", "NONFINITE", "CONTACT_LOST", "SOLVER_FAILURE", "INVALID_INPUT", "status_message"]
+
+
+# `jaxrail.simulate` is both this subpackage and, called, the function `simulate`: the
+# package module is made callable, so that ``jr.simulate(model, track, speed, t_final)`` and
+# ``jr.simulate.speed_sweep(...)`` / ``jr.simulate.Solution`` both work and no name shadows
+# the other (before, ``jr.simulate`` was the function and ``jr.simulate.stack`` failed).
+import inspect as _inspect  # noqa: E402
+import sys as _sys  # noqa: E402
+import types as _types  # noqa: E402
+
+
+class _CallableModule(_types.ModuleType):
+    def __call__(self, *args, **kwargs):
+        return simulate(*args, **kwargs)
+
+
+_sys.modules[__name__].__class__ = _CallableModule
+__signature__ = _inspect.signature(simulate)          # inspect/help/IDEs show simulate's arguments
