@@ -386,7 +386,7 @@ def _root_locus_figure(rl, t, path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from jaxrail.stability.plot import plot_root_locus
+    from jaxrail.plot import plot_root_locus
 
     f_thmm = np.asarray(t["frequency"], dtype=float)
     f_max = max(15.0, 1.15 * float(np.nanmax(np.where(np.isfinite(f_thmm), f_thmm, 0.0))))
@@ -538,7 +538,7 @@ def _demo_stability(out: Path, quick: bool) -> dict:
     from jaxrail import VehicleModel, contact, vehicles
     from jaxrail import stability as st
     from jaxrail.contact import ContactTable
-    from jaxrail.stability.plot import plot_root_locus
+    from jaxrail.plot import plot_root_locus
 
     params = vehicles.high_speed_car()
     table = vehicles.default_contact(params)

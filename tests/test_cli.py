@@ -250,7 +250,7 @@ def test_root_locus_figure_marks_the_thmm_and_explains_marker_size(tmp_path):
     import matplotlib.pyplot as plt
 
     from jaxrail.cli import _root_locus_figure
-    from jaxrail.stability.plot import plot_root_locus
+    from jaxrail.plot import plot_root_locus
 
     speeds = np.array([100.0, 500.0, 900.0]) / 3.6
     rl = SimpleNamespace(damping_ratio=np.array([[0.2, 0.1, 0.3], [0.15, 0.05, 0.3], [0.1, -0.01, 0.3]]),
