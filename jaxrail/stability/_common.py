@@ -1,5 +1,6 @@
 """Helpers shared by the linear-stability modules (private).
 
+Nothing here imports another stability module (they all import this one).
 Everything here works on any model with the jaxrail model interface:
 ``rhs(t, x, args)``, ``inputs(speed, track=None)``, ``layout`` (a `StateLayout`),
 ``equilibrium_state(args)``.
@@ -7,9 +8,12 @@ Everything here works on any model with the jaxrail model interface:
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jaxrail._validate import concrete, has_tracer, traced_valid, validate
 
 __all__ = []
 
@@ -20,8 +24,6 @@ def float_dtype():
 
 def check_speed(speed, name: str = "speed") -> None:
     """ValueError naming ``name`` for a concrete speed that is not finite and > 0 m/s."""
-    from jaxrail._validate import concrete
-
     v = concrete(speed)
     if v is None:  # traced
         return
@@ -37,29 +39,7 @@ def check_model(model) -> None:
     for attr in ("rhs", "inputs", "layout"):
         if not hasattr(model, attr):
             raise TypeError(f"model must provide `{attr}` (the jaxrail model interface); got {type(model).__name__}")
-    from jaxrail._validate import validate
     validate(model)   # eqx.tree_at changes are checked like constructors (concrete leaves only)
-
-
-def state_indices(model, states) -> np.ndarray:
-    """Static indices of the states to keep: ``None`` → all, ``"lateral"`` → `lateral_indices`,
-    a sequence of names or ints → those."""
-    n = model.layout.n_states
-    if states is None or (isinstance(states, str) and states == "all"):
-        return np.arange(n)
-    if isinstance(states, str):
-        if states == "lateral":
-            from jaxrail.stability.linearize import lateral_indices
-
-            return lateral_indices(model)
-        raise ValueError(f"states must be None, 'all', 'lateral' or a sequence of names/indices, got {states!r}")
-    out = []
-    for s in states:
-        out.append(model.layout.index(s) if isinstance(s, str) else int(s))
-    idx = np.asarray(out, dtype=int)
-    if idx.size == 0 or np.any(idx < 0) or np.any(idx >= n) or len(set(idx.tolist())) != idx.size:
-        raise ValueError(f"states: indices must be distinct and in [0, {n}), got {idx}")
-    return idx
 
 
 # Typical inertias [kg or kg m^2] by (body kind, dof): the documented fallback used for
@@ -95,3 +75,26 @@ def coordinate_inertia(model) -> jax.Array:
         return jnp.diag(jnp.asarray(model.mass_matrix(), float_dtype()))
     vals = [DEFAULT_INERTIA.get((lay.body_kind(lay.bodies[i]), lay.dofs[i]), 1.0) for i in pos]
     return jnp.asarray(vals, dtype=float_dtype())
+
+
+def traced_inputs_ok(model, args):
+    """Traced flag: the model's construction checks hold on its traced leaves
+    (`jaxrail._validate.traced_valid`) and the speed is finite and > 0 (the eager
+    ``check_model``/``check_speed`` raise on concrete values instead)."""
+    ok = traced_valid(model)
+    speed_at = getattr(args, "speed_at", None)
+    if callable(speed_at):
+        v = jnp.asarray(speed_at(0.0))
+        ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
+    return ok
+
+
+def _gate(model, args, out):
+    """``out`` (an array or a pytree of arrays) with every float leaf NaN where the traced
+    inputs fail `traced_inputs_ok`; unchanged, without any added operation, when the
+    inputs are concrete (checked eagerly), so the programs of valid calls stay the same."""
+    if not has_tracer((model, args)):
+        return out
+    ok = traced_inputs_ok(model, args)
+    return jax.tree_util.tree_map(
+        lambda x: jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype)) if eqx.is_inexact_array(x) else x, out)

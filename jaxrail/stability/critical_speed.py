@@ -45,8 +45,8 @@ from jaxtyping import Array, Complex, Float, Int
 
 from jaxrail import _linalg as la
 from jaxrail._validate import traced_valid
-from jaxrail.stability._common import check_model, coordinate_inertia, state_indices
-from jaxrail.stability.linearize import linearize
+from jaxrail.stability._common import check_model, coordinate_inertia
+from jaxrail.stability.linearize import _resolve_x_eq, linearize, state_indices
 from jaxrail.stability.sparsity import Sparsity, column_colouring
 from jaxrail.stability.modes import (KINDS, _energy, _meta, classify, damping_ratio, eig, kind_codes,
                                      oscillatory)
@@ -231,8 +231,11 @@ def critical_speed(model, *, threshold: float = 0.0, bracket=(10.0, 200.0), n_sw
         tol = 1e-11 if f64 else 1e-5
     x_eq_static = x_eq if (x_eq is None or isinstance(x_eq, str)) else None
     x_eq_array = None if (x_eq is None or isinstance(x_eq, str)) else jnp.asarray(x_eq)
-    return _critical_speed(model, x_eq_array, x_eq_static=x_eq_static, threshold=float(threshold), v_lo=v_lo,
-                           v_hi=v_hi, n_sweep=int(n_sweep), idx=idx, kinds=kinds,
+    dtype = jnp.result_type(float)
+    # the bracket and the threshold are traced data (not compile-time constants): a widened
+    # or new bracket, or another threshold, reuses the compiled program
+    return _critical_speed(model, x_eq_array, x_eq_static=x_eq_static, threshold=jnp.asarray(float(threshold)),
+                           v_lo=jnp.asarray(v_lo, dtype), v_hi=jnp.asarray(v_hi, dtype), n_sweep=int(n_sweep), idx=idx, kinds=kinds,
                            min_frequency=float(min_frequency), newton_steps=int(newton_steps),
                            fallback_steps=int(fallback_steps), tol=float(tol), linearization=linearization,
                            corrections=int(corrections), res_tol=1e-7 if f64 else 1e-3,
@@ -244,8 +247,6 @@ LINEARIZATIONS = ("fit-velocity", "fit", "exact")
 
 
 def _x_eq(model, args, x_eq_array, x_eq_static):
-    from jaxrail.stability.linearize import _resolve_x_eq
-
     return _resolve_x_eq(model, args, x_eq_array if x_eq_array is not None else x_eq_static)
 
 
@@ -306,8 +307,9 @@ def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, d
     The fitted columns come from exact Jacobians at three speeds, the other columns
     (``linearization="fit-velocity"``: the position and internal states) from one at the
     middle speed: all of them as one batch of Jacobian-vector products (`_jvp_pairs`)."""
-    vf = np.array([v_lo, np.sqrt(v_lo * v_hi), v_hi])
-    Binv = np.linalg.inv(np.stack([np.ones(3), 1.0 / vf, vf], axis=1))   # rows: speeds
+    v_lo, v_hi = jnp.asarray(v_lo, dtype), jnp.asarray(v_hi, dtype)   # traced: a new bracket reuses the program
+    vf = jnp.stack([v_lo, jnp.sqrt(v_lo * v_hi), v_hi])
+    Binv = _inv3(jnp.stack([jnp.ones(3, dtype), 1.0 / vf, vf], axis=1))   # rows: speeds
     m = idx.size
     if linearization == "fit":
         cols = np.arange(m)
@@ -325,10 +327,10 @@ def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, d
         seeds, colours = _block_seeds(m, c, block(c))
         start = sum(len(t) for t in tangents)
         for v in at:
-            speeds.append(np.full(len(seeds), v))
+            speeds.append(jnp.full(len(seeds), v, dtype))
             tangents.append(seeds)
         pieces.append((c, colours, block(c), start, len(seeds), len(at)))
-    out = _jvp_pairs(model, jnp.asarray(np.concatenate(speeds), dtype), jnp.asarray(np.concatenate(tangents), dtype),
+    out = _jvp_pairs(model, jnp.concatenate(speeds), jnp.asarray(np.concatenate(tangents), dtype),
                      x_eq_array, x_eq_static, idx)
     C = jnp.zeros((3, m, m), dtype)
     for c, colours, pattern, start, k, n_speeds in pieces:
@@ -337,10 +339,19 @@ def _speed_fit(model, x_eq_array, x_eq_static, idx, v_lo, v_hi, linearization, d
         if pattern is not None:
             J = jnp.where(jnp.asarray(np.asarray(pattern, dtype=bool)), J, jnp.zeros((), dtype))
         if n_speeds == 3:
-            C = C.at[:, :, c].set(jnp.einsum("kj,jrc->krc", jnp.asarray(Binv, dtype), J))
+            C = C.at[:, :, c].set(jnp.einsum("kj,jrc->krc", Binv, J))
         else:
             C = C.at[0, :, c].set(J[0].T)
     return C
+
+
+def _inv3(M):
+    """Inverse of a 3 x 3 matrix by its adjugate (no LAPACK call: safe under vmap on CPU)."""
+    (a, b, c), (d, e, f), (g, h, i) = M
+    adj = jnp.stack([jnp.stack([e * i - f * h, c * h - b * i, b * f - c * e]),
+                     jnp.stack([f * g - d * i, a * i - c * g, c * d - a * f]),
+                     jnp.stack([d * h - e * g, b * g - a * h, a * e - b * d])])
+    return adj / (a * adj[0, 0] + b * adj[1, 0] + c * adj[2, 0])
 
 
 def _check_sparsity(sparsity, idx):
@@ -423,15 +434,16 @@ class _IFTData(eqx.Module):
     wphi: Array
     h_v: Array
     use: Array
+    zt: Array
 
 
 @eqx.filter_custom_jvp
-def _ift_speed(model, data, *, x_eq_array, x_eq_static, idx, zt):
+def _ift_speed(model, data, *, x_eq_array, x_eq_static, idx):
     return data.v
 
 
 @_ift_speed.def_jvp
-def _ift_speed_jvp(primals, tangents, *, x_eq_array, x_eq_static, idx, zt):
+def _ift_speed_jvp(primals, tangents, *, x_eq_array, x_eq_static, idx):
     """dv = −dh/h_v with dh = Re(wᴴ dA φ)/wᴴφ + ζ_t d|λ|: one forward derivative of the
     Jacobian-vector product A(v*) φ w.r.t. the parameters (no differentiation through
     the iterations)."""
@@ -443,7 +455,7 @@ def _ift_speed_jvp(primals, tangents, *, x_eq_array, x_eq_static, idx, zt):
     diff, static = eqx.partition(model, eqx.is_inexact_array)
     t_diff = jax.tree_util.tree_map(lambda p, t: None if p is None else (jnp.zeros_like(p) if t is None else t),
                                     diff, t_model, is_leaf=lambda x: x is None)
-    phi, w, wphi = data.phi, data.w, data.wphi
+    phi, w, wphi, zt = data.phi, data.w, data.wphi, data.zt
 
     def h_of(d):
         Aphi = _jvp_states(eqx.combine(d, static), v, x_eq_array, x_eq_static, np.asarray(idx), phi)
@@ -460,9 +472,9 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     idx = np.asarray(idx, dtype=int)
     dtype = jnp.result_type(float)
     cdtype = jnp.result_type(dtype, jnp.complex64)
-    zt = float(threshold)
-    kappa = zt / np.sqrt(1.0 - zt * zt)
-    rot = jnp.asarray(-kappa + 1j, cdtype)             # λ = ω·rot on the threshold ray
+    zt = threshold          # traced and weakly typed (as the Python float it was): float32 sweeps stay float32
+    kappa = zt / jnp.sqrt(1.0 - zt * zt)
+    rot = (-kappa + 1j).astype(cdtype)                 # λ = ω·rot on the threshold ray
     meta = _meta(model, idx)
     codes = None if kinds is None else jnp.asarray(kind_codes(kinds))
     msg = _stop(model)
@@ -758,9 +770,8 @@ def _critical_speed(model, x_eq_array, *, x_eq_static, threshold, v_lo, v_hi, n_
     h_v = jnp.real(dlam_dv) + zt * jnp.real(jnp.conj(lam_s) * dlam_dv) / absl
     use = converged & jnp.isfinite(h_v) & (jnp.abs(h_v) > 0)
     h_v = jnp.where(use, h_v, 1.0)
-    data = jax.lax.stop_gradient(_IFTData(v=v_star, phi=phi, w=w, wphi=wphi, h_v=h_v, use=use))
-    speed = _ift_speed(model, data, x_eq_array=xa, x_eq_static=x_eq_static, idx=tuple(int(i) for i in idx),
-                       zt=zt)
+    data = jax.lax.stop_gradient(_IFTData(v=v_star, phi=phi, w=w, wphi=wphi, h_v=h_v, use=use, zt=zt))
+    speed = _ift_speed(model, data, x_eq_array=xa, x_eq_static=x_eq_static, idx=tuple(int(i) for i in idx))
 
     # mode label of the critical mode
     e, amp = _energy(lam_s[None], phi[:, None], meta, inertia)

@@ -27,7 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrail.parallel import leading_size, population_map
-from jaxrail.stability._common import check_model, state_indices
+from jaxrail.stability._common import check_model
+from jaxrail.stability.linearize import state_indices
 from jaxrail.stability.critical_speed import CriticalSpeed, critical_speed
 from jaxrail.stability.sparsity import jacobian_sparsity
 

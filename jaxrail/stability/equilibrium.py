@@ -12,7 +12,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from jaxrail.stability._common import check_model, check_speed
+from jaxrail._validate import has_tracer
+from jaxrail.stability._common import check_model, check_speed, traced_inputs_ok
 
 __all__ = ["Equilibrium", "equilibrium", "EQ_CONVERGED", "EQ_MAX_STEPS", "EQ_NONFINITE", "EQ_INVALID_INPUT"]
 
@@ -46,6 +47,11 @@ class Equilibrium(eqx.Module):
         return self.status == EQ_CONVERGED
 
 
+def _residual(x, model_args):
+    model, args = model_args
+    return model.rhs(jnp.zeros((), x.dtype), x, args)
+
+
 def equilibrium(model, speed=None, *, args=None, x0=None, rtol: float = 1e-10, atol: float = 1e-12,
                 max_steps: int = 64) -> Equilibrium:
     """Solve rhs(0, x, args) = 0 by Newton's method (``optimistix.Newton``, exact Jacobian).
@@ -75,23 +81,22 @@ def equilibrium(model, speed=None, *, args=None, x0=None, rtol: float = 1e-10, a
         x0 = model.equilibrium_state(args)
     x0 = jnp.asarray(x0)
 
-    def fn(x, a):
-        return model.rhs(jnp.zeros((), x.dtype), x, a)
-
-    sol = optx.root_find(fn, optx.Newton(rtol=rtol, atol=atol), x0, args, max_steps=max_steps, throw=False)
+    # the model rides in the root-finder's args (traced), with a module-level residual: a
+    # closure made here would be a new function each call, and optimistix's jit would compile
+    # again for every call (every speed)
+    sol = optx.root_find(_residual, optx.Newton(rtol=rtol, atol=atol), x0, (model, args), max_steps=max_steps,
+                         throw=False)
     x = sol.value
     # a diverged Newton iterate is never evaluated (eagerly, the model's input checks would
     # raise on it): the residual is taken at the starting guess and the status says why
     finite_x = jnp.all(jnp.isfinite(x))
-    res = jnp.max(jnp.abs(fn(jnp.where(finite_x, x, x0), args)))
+    res = jnp.max(jnp.abs(_residual(jnp.where(finite_x, x, x0), (model, args))))
     finite = finite_x & jnp.isfinite(res)
     ok = sol.result == optx.RESULTS.successful
     status = jnp.where(~finite, EQ_NONFINITE, jnp.where(ok, EQ_CONVERGED, EQ_MAX_STEPS)).astype(jnp.int32)
     x = jnp.where(finite, x, x0)
     res = jnp.where(finite, res, jnp.inf)
-    from jaxrail._validate import has_tracer
     if has_tracer((model, args)):      # concrete inputs were checked eagerly above
-        from jaxrail.stability.linearize import traced_inputs_ok
         valid = traced_inputs_ok(model, args)
         status = jnp.where(valid, status, EQ_INVALID_INPUT).astype(jnp.int32)
         x = jnp.where(valid, x, jnp.asarray(jnp.nan, x.dtype))

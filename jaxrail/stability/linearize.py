@@ -10,9 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxrail.stability._common import check_model, check_speed, state_indices
+from jaxrail.stability._common import _gate, check_model, check_speed
+from jaxrail.stability.equilibrium import equilibrium
 
-__all__ = ["linearize", "lateral_indices", "equivalent_clearance_stiffness", "LATERAL_DOFS"]
+__all__ = ["linearize", "lateral_indices", "state_indices", "equivalent_clearance_stiffness", "LATERAL_DOFS"]
 
 LATERAL_DOFS = ("y", "phi", "psi")
 _VERTICAL_HINTS = ("vert", "bounce", "pitch", "theta", ".z", "_z")
@@ -24,8 +25,6 @@ def _resolve_x_eq(model, args, x_eq):
     if isinstance(x_eq, str):
         if x_eq != "solve":
             raise ValueError(f"x_eq must be None, 'solve' or a state vector, got {x_eq!r}")
-        from jaxrail.stability.equilibrium import equilibrium
-
         return equilibrium(model, args=args).x
     x_eq = jnp.asarray(x_eq)
     if x_eq.shape != (model.layout.n_states,):
@@ -66,20 +65,6 @@ def linearize(model, speed=None, x_eq=None, *, args=None, states=None) -> Float[
     return _gate(model, args, _linearize(model, args, x_eq, tuple(int(i) for i in idx)))
 
 
-def traced_inputs_ok(model, args):
-    """Traced flag: the model's construction checks hold on its traced leaves
-    (`jaxrail._validate.traced_valid`) and the speed is finite and > 0 (the eager
-    ``check_model``/``check_speed`` raise on concrete values instead)."""
-    from jaxrail._validate import traced_valid
-
-    ok = traced_valid(model)
-    speed_at = getattr(args, "speed_at", None)
-    if callable(speed_at):
-        v = jnp.asarray(speed_at(0.0))
-        ok = ok & jnp.all(jnp.isfinite(v) & (v > 0))
-    return ok
-
-
 @eqx.filter_jit
 def _linearize(model, args, x_eq, idx):
     idx = np.asarray(idx, dtype=int)
@@ -97,17 +82,23 @@ def _linearize(model, args, x_eq, idx):
     return A
 
 
-def _gate(model, args, out):
-    """``out`` (an array or a pytree of arrays) with every float leaf NaN where the traced
-    inputs fail `traced_inputs_ok`; unchanged, without any added operation, when the
-    inputs are concrete (checked eagerly), so the programs of valid calls stay the same."""
-    from jaxrail._validate import has_tracer
-
-    if not has_tracer((model, args)):
-        return out
-    ok = traced_inputs_ok(model, args)
-    return jax.tree_util.tree_map(
-        lambda x: jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype)) if eqx.is_inexact_array(x) else x, out)
+def state_indices(model, states) -> np.ndarray:
+    """Static indices of the states to keep: ``None`` → all, ``"lateral"`` → `lateral_indices`,
+    a sequence of names or ints → those."""
+    n = model.layout.n_states
+    if states is None or (isinstance(states, str) and states == "all"):
+        return np.arange(n)
+    if isinstance(states, str):
+        if states == "lateral":
+            return lateral_indices(model)
+        raise ValueError(f"states must be None, 'all', 'lateral' or a sequence of names/indices, got {states!r}")
+    out = []
+    for s in states:
+        out.append(model.layout.index(s) if isinstance(s, str) else int(s))
+    idx = np.asarray(out, dtype=int)
+    if idx.size == 0 or np.any(idx < 0) or np.any(idx >= n) or len(set(idx.tolist())) != idx.size:
+        raise ValueError(f"states: indices must be distinct and in [0, {n}), got {idx}")
+    return idx
 
 
 def lateral_indices(model, speed: float = 50.0) -> np.ndarray:

@@ -14,8 +14,8 @@ import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
 from jaxrail import _linalg as la
-from jaxrail.stability._common import check_model, check_speed, coordinate_inertia, state_indices
-from jaxrail.stability.linearize import _linearize, linearize
+from jaxrail.stability._common import _gate, check_model, check_speed, coordinate_inertia
+from jaxrail.stability.linearize import _linearize, linearize, state_indices
 
 __all__ = ["Modes", "modes", "eig", "min_damping_ratio", "classify", "KINDS", "HUNTING_KINDS",
            "kind_codes", "damping_ratio", "frequency", "oscillatory"]
@@ -297,7 +297,6 @@ def modes(model, speed, x_eq=None, *, args=None, states=None) -> Modes:
         if isinstance(speed, (int, float, np.ndarray, np.generic)):
             speed = jnp.asarray(speed, dtype=jnp.result_type(float))   # traced, not static: no recompiles
         args = model.inputs(speed)
-    from jaxrail.stability.linearize import _gate
     return _gate(model, args, _modes(model, args, x_eq, tuple(int(i) for i in idx)))  # traced invalid: NaN
 
 

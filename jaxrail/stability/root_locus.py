@@ -13,8 +13,8 @@ import numpy as np
 from jaxtyping import Array, Bool, Complex, Float, Int
 
 from jaxrail import _linalg as la
-from jaxrail.stability._common import check_model, check_speed, coordinate_inertia, state_indices
-from jaxrail.stability.linearize import linearize
+from jaxrail.stability._common import check_model, check_speed, coordinate_inertia
+from jaxrail.stability.linearize import linearize, state_indices
 from jaxrail.stability.modes import HUNTING_KINDS, KINDS, _analyse, _meta, kind_codes
 
 __all__ = ["RootLocus", "root_locus", "track_modes", "thmm", "velocity_jump", "with_conicity"]

@@ -26,7 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrail.stability._common import check_model, state_indices
+from jaxrail.stability._common import check_model
+from jaxrail.stability.linearize import linearize, state_indices
 
 __all__ = ["Sparsity", "jacobian_sparsity", "column_colouring"]
 
@@ -131,8 +132,6 @@ def jacobian_sparsity(model, *, states=None, speeds=(20.0, 80.0, 200.0), samples
     Returns:
         `Sparsity` — pass as ``sparsity=`` to `speed_expansion` / `critical_speed`.
     """
-    from jaxrail.stability.linearize import linearize
-
     check_model(model)
     idx = np.asarray(state_indices(model, states), dtype=int)
     rng = np.random.default_rng(seed)
