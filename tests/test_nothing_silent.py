@@ -532,7 +532,9 @@ def test_critical_speed_traced_invalid_parameter_gives_invalid_status():
     cs = _cs_ws_jit()
     ok = cs(m)
     assert int(ok.status) == st.CS_NEWTON and np.isfinite(ok.speed)
-    assert float(ok.speed) == float(st.critical_speed(m, bracket=(5.0, 400.0)).speed)   # jit = eager, bitwise
+    # jit = eager to rounding: under the outer jit the bracket is a constant XLA may fold, in
+    # the eager call it is data of the compiled program (measured: 1 ulp)
+    np.testing.assert_allclose(float(ok.speed), float(st.critical_speed(m, bracket=(5.0, 400.0)).speed), rtol=1e-13)
     for mass in (-1887.0, 0.0):
         bad = eqx.tree_at(lambda x: x.mass, m, jnp.asarray(mass))
         with pytest.raises(ValueError, match="SingleWheelsetModel.mass must be > 0"):
